@@ -1,0 +1,280 @@
+"""Perception: camera frame -> navigable/obstacle/rock maps, world map, polar view.
+
+The pipeline is the one in Shane Reynolds' "Search and Sample Return" report
+(sections 2.2 and 2.3.1, Listings 2-10):
+
+1. ``perspect_transform``: warp the 320x160 camera frame to a top-down view in
+   which 10 px = 1 m and the rover sits at the bottom centre.
+2. Segmentation of the warped frame: navigable = RGB > (165, 165, 165); gold
+   rock = HSV in [0, 100, 110]..[70, 255, 255]; obstacle candidates =
+   NOT (RGB > (135, 135, 135)).
+3. The blind-spot cone: the *unwarped* frame is thresholded for navigable
+   terrain, inverted, warped with the same matrix and inverted again: that is
+   1 outside the camera's view (and on warped navigable terrain). Obstacle
+   candidates inside it are removed, and so are rock pixels:
+   obstacles = clip(obstacles_temp - (cone AND obstacles_temp) - rock, 0, 1).
+   (Listing 4 is garbled at this line; this reading matches the report's text.)
+4. ``rover_coords`` -> ``pix_to_world`` (rotate by yaw, scale by 10 px/m,
+   translate by the rover position, clip to the 200 m world) and the world-map
+   update of Listing 10.
+5. Polar coordinates of the navigable pixels (``nav_dists``, ``nav_angles``)
+   and the rock trigger that switches the rover into "rocking" mode.
+
+Frames: image pixels (row, col) with row 0 at the top; rover frame x forward,
+y left, in warped pixels (10 px = 1 m) unless said otherwise; world frame
+x, y in metres = map cells, yaw in degrees CCW from +x.
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import logging
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from supporting_functions import RoverState, WORLD_SIZE
+
+log = logging.getLogger(__name__)
+
+# Calibration (report Table 2 / Listing 1): the four corners of a 1 m grid
+# square in the camera frame, and where they go in the top-down view.
+IMAGE_HEIGHT, IMAGE_WIDTH = 160, 320
+DST_SIZE = 5  # half the side of the 1 m square in the top-down view, px
+BOTTOM_OFFSET = 6  # px between the image bottom and the square's near edge
+SCALE = 2 * DST_SIZE  # top-down pixels per metre
+SOURCE = np.float32([[14, 140], [301, 140], [200, 96], [118, 96]])
+DESTINATION = np.float32([
+    [IMAGE_WIDTH / 2 - DST_SIZE, IMAGE_HEIGHT - BOTTOM_OFFSET],
+    [IMAGE_WIDTH / 2 + DST_SIZE, IMAGE_HEIGHT - BOTTOM_OFFSET],
+    [IMAGE_WIDTH / 2 + DST_SIZE, IMAGE_HEIGHT - 2 * DST_SIZE - BOTTOM_OFFSET],
+    [IMAGE_WIDTH / 2 - DST_SIZE, IMAGE_HEIGHT - 2 * DST_SIZE - BOTTOM_OFFSET],
+])
+
+NAV_THRESH = (165, 165, 165)  # RGB above this: navigable terrain
+OBSTACLE_THRESH = (135, 135, 135)  # RGB not above this: obstacle candidate
+ROCK_HSV_LOWER = np.array([0, 100, 110])  # OpenCV HSV (H 0..180, S/V 0..255)
+ROCK_HSV_UPPER = np.array([70, 255, 255])
+ROCK_TRIGGER_PIXELS = 20  # more rock pixels than this: go rocking
+
+
+@functools.lru_cache(maxsize=8)
+def _warp_matrix(src: bytes, dst: bytes) -> np.ndarray:
+    return cv2.getPerspectiveTransform(np.frombuffer(src, np.float32).reshape(4, 2),
+                                       np.frombuffer(dst, np.float32).reshape(4, 2))
+
+
+def warp_matrix(src: np.ndarray = SOURCE, dst: np.ndarray = DESTINATION) -> np.ndarray:
+    """The 3x3 perspective matrix from ``src`` to ``dst`` (computed once per pair)."""
+    return _warp_matrix(np.float32(src).tobytes(), np.float32(dst).tobytes())
+
+
+def perspect_transform(img: np.ndarray, src: np.ndarray = SOURCE,
+                       dst: np.ndarray = DESTINATION) -> np.ndarray:
+    """Warp a camera image to the top-down view (report Listing 2).
+
+    The output has the input's size; cells the camera cannot see are 0.
+    The matrix is cached, not recomputed per frame.
+    """
+    return cv2.warpPerspective(img, warp_matrix(src, dst), (img.shape[1], img.shape[0]))
+
+
+# The camera's field of view in the top-down frame: 1 where the warp has data.
+FOV_MASK = perspect_transform(np.ones((IMAGE_HEIGHT, IMAGE_WIDTH), np.uint8))
+FOV_MASK.setflags(write=False)
+
+
+def color_thresh(img: np.ndarray, rgb_thresh: tuple[int, int, int] = (160, 160, 160)) -> np.ndarray:
+    """1 where every channel of ``img`` is strictly above ``rgb_thresh``, else 0 (uint8)."""
+    lower = tuple(int(t) + 1 for t in rgb_thresh)
+    if max(lower) > 255:
+        return np.zeros(img.shape[:2], np.uint8)
+    mask = cv2.inRange(img, lower, (255, 255, 255))  # 255 where all channels > thresh
+    mask &= 1
+    return mask
+
+
+def rock_thresh(warped: np.ndarray) -> np.ndarray:
+    """1 where the warped RGB image is gold in HSV (report section 2.2.3), else 0."""
+    hsv = cv2.cvtColor(warped, cv2.COLOR_RGB2HSV)
+    return (cv2.inRange(hsv, ROCK_HSV_LOWER, ROCK_HSV_UPPER) > 0).astype(np.uint8)
+
+
+def segment(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Report Listing 4: (warped, navigable, obstacles, rock) of a camera frame.
+
+    ``img`` is the RGB camera frame; the masks are uint8 0/1 in the top-down
+    frame.
+    """
+    warped = perspect_transform(img)
+    nav = color_thresh(warped, NAV_THRESH)
+    rock = rock_thresh(warped)
+    obstacles_temp = color_thresh(warped, OBSTACLE_THRESH)
+    obstacles_temp ^= 1
+    # The blind-spot cone: 1 outside the camera's view (and on navigable
+    # terrain), derived from the unwarped navigable threshold.
+    obstacles_thresh = color_thresh(img, NAV_THRESH)
+    obstacles_thresh ^= 1
+    cone = perspect_transform(obstacles_thresh)
+    cone ^= 1
+    cone &= obstacles_temp  # np.logical_and(obstacles_temp, cone), as 0/1
+    # obstacles = clip(obstacles_temp - cone - rock, 0, 1): with 0/1 masks and
+    # cone inside obstacles_temp that is obstacles_temp AND NOT cone AND NOT rock.
+    obstacles = obstacles_temp & (cone ^ 1) & (rock ^ 1)
+    return warped, nav, obstacles, rock
+
+
+def rover_coords(binary_img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nonzero pixels of a top-down image in the rover frame (report Listing 6).
+
+    x forward, y left, in top-down pixels, origin at the bottom centre of the
+    image.
+    """
+    ypos, xpos = binary_img.nonzero()
+    x_pixel = -(ypos - binary_img.shape[0]).astype(float)
+    y_pixel = -(xpos - binary_img.shape[1] / 2).astype(float)
+    return x_pixel, y_pixel
+
+
+def to_polar_coords(x_pixel: np.ndarray, y_pixel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rover-frame pixels to (distance in px, angle in radians, + = left)."""
+    dist = np.sqrt(x_pixel ** 2 + y_pixel ** 2)
+    angles = np.arctan2(y_pixel, x_pixel)
+    return dist, angles
+
+
+def rotate_pix(xpix: np.ndarray, ypix: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate rover-frame pixels by ``yaw`` degrees CCW (report Listing 7)."""
+    yaw_rad = yaw * np.pi / 180
+    xpix_rotated = xpix * np.cos(yaw_rad) - ypix * np.sin(yaw_rad)
+    ypix_rotated = xpix * np.sin(yaw_rad) + ypix * np.cos(yaw_rad)
+    return xpix_rotated, ypix_rotated
+
+
+def translate_pix(xpix_rot: np.ndarray, ypix_rot: np.ndarray, xpos: float, ypos: float,
+                  scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Scale rotated pixels to metres (``scale`` px per m) and add the rover position."""
+    return xpix_rot / scale + xpos, ypix_rot / scale + ypos
+
+
+def pix_to_world(xpix: np.ndarray, ypix: np.ndarray, xpos: float, ypos: float, yaw: float,
+                 world_size: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rover-frame pixels to integer world cells, clipped to the map (Listing 9)."""
+    xpix_rot, ypix_rot = rotate_pix(xpix, ypix, yaw)
+    xpix_tran, ypix_tran = translate_pix(xpix_rot, ypix_rot, xpos, ypos, scale)
+    x_pix_world = np.clip(np.int_(xpix_tran), 0, world_size - 1)
+    y_pix_world = np.clip(np.int_(ypix_tran), 0, world_size - 1)
+    return x_pix_world, y_pix_world
+
+
+# Every top-down pixel in the rover frame (rover_coords of an all-ones image),
+# and the polar coordinates of each: constants of the calibration.
+GRID_X, GRID_Y = (a.reshape(IMAGE_HEIGHT, IMAGE_WIDTH)
+                  for a in rover_coords(np.ones((IMAGE_HEIGHT, IMAGE_WIDTH), np.uint8)))
+GRID_DISTS, GRID_ANGLES = to_polar_coords(GRID_X, GRID_Y)
+for _a in (GRID_X, GRID_Y, GRID_DISTS, GRID_ANGLES):
+    _a.setflags(write=False)
+
+
+# The same as columns/rows: x depends only on the row, y only on the column.
+_ROW_X = np.ascontiguousarray(GRID_X[:, :1])  # (160, 1)
+_COL_Y = np.ascontiguousarray(GRID_Y[:1, :])  # (1, 320)
+
+
+def world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """``pix_to_world`` of every top-down pixel: (x cells, y cells), each (160, 320).
+
+    Mapping the whole grid once (by broadcasting the row and column
+    coordinates through ``pix_to_world``) and then picking each mask's pixels
+    gives the same cells as ``rover_coords`` + ``pix_to_world`` per mask.
+    """
+    return pix_to_world(_ROW_X, _COL_Y, xpos, ypos, yaw, WORLD_SIZE, SCALE)
+
+
+def update_worldmap(worldmap: np.ndarray, nav_xy, obstacle_xy, rock_xy) -> None:
+    """Report Listing 10, in place. Each argument is (x_world, y_world) cells.
+
+    Red (0): obstacle evidence, +2 per sighting, reset where navigable is seen.
+    Green (1): 255 where a rock is seen. Blue (2): 255 where navigable is seen,
+    reset where an obstacle is seen (obstacles come first, navigable wins).
+    A cell seen several times in one frame counts once, as with NumPy's
+    fancy-index ``+=``; each list of cells is reduced to its unique cells
+    first, which is what keeps this cheap (a frame has ~20000 obstacle pixels
+    but a few hundred obstacle cells).
+    """
+    size = worldmap.shape[1]
+    cells = worldmap.reshape(-1, 3)
+
+    def unique(xy) -> np.ndarray:
+        seen = np.zeros(worldmap.shape[0] * size, dtype=bool)
+        seen[np.asarray(xy[1]) * size + np.asarray(xy[0])] = True
+        return np.flatnonzero(seen)
+
+    nav, obstacle, rock = unique(nav_xy), unique(obstacle_xy), unique(rock_xy)
+    cells[obstacle, 0] += 2
+    cells[nav, 0] = 0
+    cells[rock, 1] = 255
+    cells[obstacle, 2] = 0
+    cells[nav, 2] = 255
+
+
+def perception_step(Rover: RoverState) -> RoverState:
+    """Process ``Rover.img``: update the vision image, world map, polar view and mode.
+
+    Needs ``Rover.img`` (RGB 160x320), ``Rover.pos`` (m) and ``Rover.yaw``
+    (degrees). Sets ``vision_image`` (obstacles red, rock green, navigable
+    blue), ``worldmap``, ``nav_dists``/``nav_angles`` and, when more than 20
+    rock pixels are seen (and the rover is not stuck), ``mode = 'rocking'``
+    with the rock's polar coordinates.
+    """
+    img = Rover.img
+    warped, nav, obstacles, rock = segment(img)
+    vision = Rover.vision_image
+    vision[:, :, 0] = obstacles * 255
+    vision[:, :, 1] = rock * 255
+    vision[:, :, 2] = nav * 255
+
+    nav_px, obstacle_px, rock_px = (m.view(bool) for m in (nav, obstacles, rock))
+    x_world, y_world = world_cells(Rover.pos[0], Rover.pos[1], Rover.yaw)
+    update_worldmap(Rover.worldmap,
+                    (x_world[nav_px], y_world[nav_px]),
+                    (x_world[obstacle_px], y_world[obstacle_px]),
+                    (x_world[rock_px], y_world[rock_px]))
+
+    # Polar coordinates of the navigable pixels (to_polar_coords of
+    # rover_coords(nav), precomputed per pixel).
+    Rover.nav_dists, Rover.nav_angles = GRID_DISTS[nav_px], GRID_ANGLES[nav_px]
+
+    if np.count_nonzero(rock_px) > ROCK_TRIGGER_PIXELS and Rover.mode != "stuck":
+        Rover.mode = "rocking"
+        Rover.rock_spot_count = 0
+        Rover.rock_dists, Rover.rock_angles = GRID_DISTS[rock_px], GRID_ANGLES[rock_px]
+    elif Rover.mode == "rocking":
+        # The rock is out of sight: keep rocking, count towards giving up.
+        Rover.rock_spot_count += 1
+        Rover.rock_angles = 0
+    return Rover
+
+
+def main() -> None:
+    """Show the pipeline on one camera image: camera | warped | vision."""
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("image", type=Path, help="a 320x160 camera frame (JPEG/PNG)")
+    parser.add_argument("--out", type=Path, default=Path("perception.png"),
+                        help="where to write the side-by-side picture (default: %(default)s)")
+    args = parser.parse_args()
+    bgr = cv2.imread(str(args.image))
+    if bgr is None:
+        parser.error(f"cannot read {args.image}")
+    rover = RoverState(img=cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), pos=(100.0, 100.0), yaw=0.0)
+    perception_step(rover)
+    warped = perspect_transform(rover.img)
+    picture = np.hstack([rover.img, warped, rover.vision_image])
+    cv2.imwrite(str(args.out), cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
+    print(f"{args.out}: navigable px {rover.nav_angles.size}, mode {rover.mode}, "
+          f"mean nav angle {np.degrees(rover.nav_angles.mean()) if rover.nav_angles.size else 0:.1f} deg")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""Replay a recording through the perception pipeline and score the world map.
+
+A recording is the simulator's training-mode format: ``robot_log.csv``
+(``Path;SteerAngle;Throttle;Brake;Speed;X_Position;Y_Position;Pitch;Yaw;Roll``,
+';' or ',' separated) and the camera frames in ``IMG/``. Every frame is run
+through ``perception_step`` at its logged pose, exactly as the live autopilot
+does, and the resulting world map is scored against the ground truth like
+the Udacity starter scores it.
+
+Usage::
+
+    python replay.py ../shared/udacity/test_dataset \\
+        --ground-truth ../shared/udacity/calibration_images/map_bw.png \\
+        --video out/test_mapping.mp4 --snapshot out/map.png
+
+Prints one JSON object: frames, mapped_percent, fidelity_percent,
+rocks_located (against the recording's ``samples.json`` or ``--samples``, when
+known) and rock_detections (rock blobs on the map).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from perception import perception_step, perspect_transform
+from supporting_functions import (DEFAULT_GROUND_TRUTH, RoverState, VideoWriter,
+                                  compose_video_frame, iter_recording_images, load_ground_truth,
+                                  map_statistics, map_view, read_recording, tune_malloc)
+
+log = logging.getLogger("replay")
+
+
+def load_samples(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read sample positions: a JSON list of [x, y] in metres."""
+    points = np.asarray(json.loads(Path(path).read_text()), dtype=float).reshape(-1, 2)
+    return points[:, 0], points[:, 1]
+
+
+def count_rock_blobs(worldmap: np.ndarray) -> int:
+    """Connected groups (8-neighbour) of rock cells on the world map."""
+    rock = (worldmap[:, :, 1] > 0).astype(np.uint8)
+    return cv2.connectedComponents(rock, connectivity=8)[0] - 1
+
+
+def replay(dataset: Path, ground_truth: np.ndarray, samples: tuple | None = None,
+           video: Path | None = None, video_fps: float = 25.0, snapshot: Path | None = None,
+           progress: bool = True) -> tuple[dict, RoverState]:
+    """Run perception over every frame of ``dataset``; return (report, final state)."""
+    frames = read_recording(dataset)
+    if not frames:
+        raise ValueError(f"{dataset}/robot_log.csv has no frames")
+    rover = RoverState(ground_truth=ground_truth, samples_pos=samples)
+    writer = VideoWriter(video, video_fps) if video else None
+    iterator = iter_recording_images(frames)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, total=len(frames), unit="frame", desc="replay")
+    try:
+        for frame, image in iterator:
+            rover.img, rover.pos, rover.yaw = image, (frame.x, frame.y), frame.yaw
+            rover.pitch, rover.roll, rover.vel = frame.pitch, frame.roll, frame.speed
+            perception_step(rover)
+            if writer is not None:
+                writer.write(compose_video_frame(image, perspect_transform(image),
+                                                 rover.vision_image, map_view(rover)))
+    finally:
+        if writer is not None:
+            writer.close()
+    stats = map_statistics(rover.worldmap, ground_truth, samples)
+    rover.samples_located = stats.located
+    report = {"frames": len(frames), **stats.as_dict(),
+              "rocks_located": stats.located if samples is not None else None,
+              "rock_detections": count_rock_blobs(rover.worldmap)}
+    if snapshot:
+        snapshot.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(snapshot), cv2.cvtColor(map_view(rover, stats), cv2.COLOR_RGB2BGR))
+    return report, rover
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description="Replay a Udacity-format recording (robot_log.csv + IMG/) through the "
+                    "perception pipeline, build the world map and score it.")
+    parser.add_argument("dataset", type=Path, help="folder holding robot_log.csv and IMG/")
+    parser.add_argument("--ground-truth", type=Path, default=None,
+                        help="map_bw.png to score against (default: the recording's own "
+                             "map_bw.png if it has one, else %s)" % DEFAULT_GROUND_TRUTH)
+    parser.add_argument("--samples", type=Path, default=None,
+                        help="JSON list of [x, y] sample positions for 'rocks located' "
+                             "(default: the recording's samples.json, if any)")
+    parser.add_argument("--video", type=Path, default=None,
+                        help="write an MP4 of camera | warped | vision | map")
+    parser.add_argument("--video-fps", type=float, default=25.0,
+                        help="frame rate of the video (default: %(default)s, the "
+                             "simulator's recording rate)")
+    parser.add_argument("--snapshot", type=Path, default=None,
+                        help="write the final map view (PNG) here")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    tune_malloc()
+    truth_path = args.ground_truth
+    if truth_path is None:
+        own = args.dataset / "map_bw.png"
+        truth_path = own if own.is_file() else DEFAULT_GROUND_TRUTH
+    samples_path = args.samples or (args.dataset / "samples.json")
+    try:
+        ground_truth = load_ground_truth(truth_path)
+        samples = load_samples(samples_path) if samples_path.is_file() else None
+        report, _ = replay(args.dataset, ground_truth, samples, video=args.video,
+                           video_fps=args.video_fps, snapshot=args.snapshot,
+                           progress=not args.no_progress and sys.stderr.isatty())
+    except (OSError, ValueError) as exc:
+        print(f"replay: {exc}", file=sys.stderr)
+        return 2
+    report["ground_truth"] = str(truth_path)
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

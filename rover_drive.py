@@ -1,0 +1,498 @@
+"""The rover autopilot server: drive the Udacity rover simulator (Autonomous Mode).
+
+The Unity simulator connects to ``ws://127.0.0.1:4567/socket.io/?EIO=4`` and
+sends ``telemetry`` events (camera JPEG, pose, samples; every value a string).
+Each one is parsed into the connection's ``RoverState``, run through
+``perception_step`` and ``decision_step`` and answered with exactly one event:
+``data`` (throttle, brake, steering_angle as JSON strings, plus the map and
+vision insets as base64 JPEG) or ``pickup``.
+
+Usage::
+
+    python rover_drive.py                      # serve 127.0.0.1:4567... see --help
+    python rover_drive.py runs/today           # also save every frame + robot_log.csv
+    python rover_drive.py --snapshots out/ --snapshot-every 10
+    python rover_drive.py --sim                # headless mission, no Unity needed
+
+Compatibility with the simulator's Socket.IO client (see ``CompatServer``):
+the client speaks Engine.IO on an ``EIO=4`` URL but never sends the Socket.IO
+CONNECT packet that python-socketio 5 waits for, so a stock server drops all
+its events. ``CompatServer`` joins the default namespace as soon as the
+Engine.IO connection opens, as python-socketio 4 did.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import math
+import os
+import signal
+import sys
+import tempfile
+import time
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from decision import decision_step
+from perception import perception_step
+from supporting_functions import (DEFAULT_GROUND_TRUTH, MapStats, RecordingWriter, RoverState,
+                                  TelemetryError, create_output_images, load_ground_truth,
+                                  map_statistics, map_view, parse_telemetry, tune_malloc,
+                                  update_rover)
+
+log = logging.getLogger("rover_drive")
+
+DEFAULT_HOST = "0.0.0.0"
+DEFAULT_PORT = 4567
+
+
+# --------------------------------------------------------------------------- #
+# Socket.IO compatibility with the Unity client
+# --------------------------------------------------------------------------- #
+def _version(package: str) -> tuple[int, ...]:
+    try:
+        text = metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return ()
+    return tuple(int(p) for p in text.split(".")[:3] if p.isdigit())
+
+
+def check_socketio_versions() -> str | None:
+    """Return why the installed python-socketio/engineio cannot serve the simulator.
+
+    Known good: python-socketio 5 + python-engineio 4 with ``CompatServer``
+    (the pinned versions), and python-socketio 4.6.1 + python-engineio
+    3.13.2. python-engineio 3.14 and later 3.x reject the simulator's
+    ``EIO=4`` URL; python-socketio 4 with engineio 4, or 5 with engineio 3,
+    do not work together at all. Returns None when the versions are usable.
+    """
+    sio, eio = _version("python-socketio"), _version("python-engineio")
+    if not sio or not eio:
+        return "python-socketio and python-engineio must be installed (pip install -r requirements.txt)"
+    if sio[0] >= 5:
+        if eio[0] != 4:
+            return (f"python-socketio {'.'.join(map(str, sio))} needs python-engineio 4, "
+                    f"found {'.'.join(map(str, eio))}")
+        return None
+    if sio[0] == 4:
+        if eio[0] != 3:
+            return "python-socketio 4 needs python-engineio 3 (known good: 3.13.2)"
+        if eio[:2] >= (3, 14):
+            return (f"python-engineio {'.'.join(map(str, eio))} rejects the simulator's EIO=4 "
+                    "URL; install python-engineio==3.13.2 or use the pinned requirements")
+        return None
+    return f"python-socketio {'.'.join(map(str, sio))} is too old; use the pinned requirements"
+
+
+def make_socketio_server(**kwargs):
+    """A python-socketio server that accepts the Unity simulator's client.
+
+    With python-socketio 5 this is ``CompatServer`` (below); python-socketio
+    4 connects the default namespace on its own.
+    """
+    import socketio
+
+    if _version("python-socketio")[0] >= 5:
+        return CompatServer(**kwargs)
+    return socketio.Server(**kwargs)
+
+
+try:
+    import socketio as _socketio
+
+    class CompatServer(_socketio.Server):
+        """python-socketio 5 server that auto-joins "/" like python-socketio 4.
+
+        The Unity client never sends CONNECT ("40"). When its Engine.IO
+        connection opens we run the normal connect handling for the default
+        namespace ourselves (the server's "40" reply is ignored by that
+        client). A modern client that does send CONNECT afterwards is already
+        connected, so its packet is not handled twice.
+
+        Known and harmless: python-engineio 4 ignores the client's own
+        Engine.IO PING (an EIO 3 habit) instead of answering PONG; the Unity
+        client never times out on that (it compares seconds with 60000), and
+        it does answer the server's pings, which keep the connection alive.
+        """
+
+        def _handle_eio_connect(self, eio_sid, environ):
+            result = super()._handle_eio_connect(eio_sid, environ)
+            self._handle_connect(eio_sid, "/", None)
+            return result
+
+        def _handle_connect(self, eio_sid, namespace, data):
+            if (namespace or "/") == "/" and self.manager.sid_from_eio_sid(eio_sid, "/"):
+                log.debug("client %s sent CONNECT for '/', already connected", eio_sid)
+                return None
+            return super()._handle_connect(eio_sid, namespace, data)
+except ImportError:  # reported by check_socketio_versions() at startup
+    CompatServer = None  # type: ignore[assignment,misc]
+
+
+# --------------------------------------------------------------------------- #
+# Commands
+# --------------------------------------------------------------------------- #
+def command_value(value: float) -> str:
+    """A command value as the simulator needs it: a plain decimal string.
+
+    Never "nan"/"inf" (Unity's float.Parse rejects them and the lock-step
+    chain dies) and never an exponent: non-finite values become "0".
+    """
+    value = float(value)
+    if not math.isfinite(value):
+        return "0"
+    text = f"{value:.6f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
+
+
+def data_payload(throttle: float, brake: float, steer: float,
+                 inset1: str = "", inset2: str = "") -> dict[str, str]:
+    """The ``data`` event: every value a JSON string, as the simulator requires."""
+    return {"throttle": command_value(throttle), "brake": command_value(brake),
+            "steering_angle": command_value(steer),
+            "inset_image1": inset1, "inset_image2": inset2}
+
+
+# --------------------------------------------------------------------------- #
+# Per-connection autopilot
+# --------------------------------------------------------------------------- #
+@dataclasses.dataclass
+class Autopilot:
+    """One rover's autopilot: its state plus bookkeeping for logs and snapshots."""
+
+    rover: RoverState
+    name: str = "rover"
+    frames: int = 0
+    bad_frames: int = 0
+    pickups_sent: int = 0
+    stats: MapStats | None = None
+    _fps_frames: int = 0
+    _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
+
+    @classmethod
+    def create(cls, ground_truth: np.ndarray, name: str = "rover") -> "Autopilot":
+        return cls(RoverState(ground_truth=ground_truth), name=name)
+
+    def safe_command(self) -> tuple[str, dict[str, str]]:
+        """Throttle 0, brake on, steer 0: the answer to anything unusable."""
+        return "data", data_payload(0, self.rover.brake_set, 0)
+
+    def step(self, data: object, now: float | None = None) -> tuple[str, dict[str, str]]:
+        """Answer one telemetry event: ("data", payload) or ("pickup", {}).
+
+        Never raises: a bad frame is logged and answered with
+        ``safe_command``; the state and map are kept.
+        """
+        Rover = self.rover
+        self.frames += 1
+        try:
+            telemetry = parse_telemetry(data)
+        except TelemetryError as exc:
+            self.bad_frames += 1
+            log.warning("%s: bad telemetry (frame %d), answered with a safe command: %s",
+                        self.name, self.frames, exc)
+            return self.safe_command()
+        try:
+            update_rover(Rover, telemetry, time.time() if now is None else now)
+            perception_step(Rover)
+            decision_step(Rover)
+            pickup = Rover.send_pickup and telemetry.near_sample and not telemetry.picking_up
+            Rover.send_pickup = False
+            if pickup:
+                self.pickups_sent += 1
+                log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
+                return "pickup", {}
+            self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
+            inset1, inset2 = create_output_images(Rover, self.stats)
+            return "data", data_payload(Rover.throttle, Rover.brake, Rover.steer, inset1, inset2)
+        except Exception:  # a bug must not stall the simulator
+            self.bad_frames += 1
+            log.exception("%s: autopilot failed on frame %d; answered with a safe command",
+                          self.name, self.frames)
+            return self.safe_command()
+        finally:
+            self._fps_frames += 1
+            if log.isEnabledFor(logging.DEBUG) and Rover.pos is not None:
+                log.debug("%s: frame %d mode=%s pos=(%.2f, %.2f) yaw=%.1f vel=%.2f "
+                          "throttle=%.2f brake=%.1f steer=%.2f nav_px=%d", self.name,
+                          self.frames, Rover.mode, *Rover.pos, Rover.yaw, Rover.vel,
+                          Rover.throttle, Rover.brake, Rover.steer,
+                          0 if Rover.nav_angles is None else len(Rover.nav_angles))
+            self._log_rate()
+
+    def _log_rate(self) -> None:
+        elapsed = time.monotonic() - self._fps_t0
+        if elapsed < 1.0:
+            return
+        Rover, stats = self.rover, self.stats
+        if Rover.pos is not None and stats is not None:
+            log.info("%s: %.1f fps mode=%s pos=(%.1f, %.1f) yaw=%.0f mapped=%.1f%% "
+                     "fidelity=%.1f%% rocks located=%d collected=%d", self.name,
+                     self._fps_frames / elapsed, Rover.mode, *Rover.pos, Rover.yaw,
+                     stats.mapped, stats.fidelity, stats.located, Rover.samples_collected)
+        self._fps_frames, self._fps_t0 = 0, time.monotonic()
+
+    def summary(self) -> dict:
+        """Scores and counters, JSON-ready."""
+        Rover = self.rover
+        stats = self.stats or map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
+        return {**stats.as_dict(), "rocks_collected": Rover.samples_collected,
+                "frames": self.frames, "bad_frames": self.bad_frames,
+                "pickups_sent": self.pickups_sent, "mode": Rover.mode,
+                "position": list(Rover.pos) if Rover.pos else None}
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Write via a temporary file in the same folder, then rename over ``path``."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_snapshot(autopilot: Autopilot, directory: Path, prefix: str = "") -> Path:
+    """Write ``<prefix>map.png`` (the map view), ``<prefix>worldmap.npy`` (raw
+    float32 world map, [y, x, (obstacle, rock, navigable)]) and
+    ``<prefix>stats.json``, each atomically. Returns the PNG path."""
+    import cv2
+
+    directory.mkdir(parents=True, exist_ok=True)
+    view = map_view(autopilot.rover)
+    ok, png = cv2.imencode(".png", cv2.cvtColor(view, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    png_path = directory / f"{prefix}map.png"
+    _atomic_write(png_path, lambda f: f.write(png.tobytes()))
+    _atomic_write(directory / f"{prefix}worldmap.npy", lambda f: np.save(f, autopilot.rover.worldmap))
+    summary = json.dumps(autopilot.summary(), indent=2).encode()
+    _atomic_write(directory / f"{prefix}stats.json", lambda f: f.write(summary))
+    return png_path
+
+
+# --------------------------------------------------------------------------- #
+# The server
+# --------------------------------------------------------------------------- #
+class RoverServer:
+    """Socket.IO server (python-socketio + Flask, eventlet) driving simulator rovers.
+
+    One ``Autopilot`` per connection, kept in ``self.autopilots`` by sid.
+    """
+
+    def __init__(self, ground_truth: np.ndarray, image_folder: Path | None = None,
+                 snapshots: Path | None = None, snapshot_every: float | None = None):
+        from flask import Flask
+        import socketio
+
+        self.ground_truth = ground_truth
+        self.snapshots = snapshots
+        self.snapshot_every = snapshot_every
+        self.autopilots: dict[str, Autopilot] = {}
+        self.finished: list[Autopilot] = []  # disconnected rovers, for reports
+        self.connections = 0
+        self.recorder = (RecordingWriter(image_folder, image_subdir="", prefix="")
+                         if image_folder is not None else None)
+        self.sio = make_socketio_server(async_mode="eventlet", async_handlers=False,
+                                        cors_allowed_origins="*")
+        self.app = socketio.WSGIApp(self.sio, Flask(__name__))
+        self.sio.on("connect", self.on_connect)
+        self.sio.on("disconnect", self.on_disconnect)
+        self.sio.on("telemetry", self.on_telemetry)
+        self._snapshot_task = None
+
+    # Handlers ------------------------------------------------------------- #
+    def on_connect(self, sid, environ, auth=None):
+        self.connections += 1
+        name = "rover" if self.connections == 1 else f"rover{self.connections}"
+        self.autopilots[sid] = Autopilot.create(self.ground_truth, name=name)
+        log.info("%s connected (%s)", name, environ.get("REMOTE_ADDR", "?"))
+        # As the starter: one zero command starts a request/response chain.
+        self.sio.emit("data", data_payload(0, 0, 0), to=sid)
+        if self.snapshots and self.snapshot_every and self._snapshot_task is None:
+            self._snapshot_task = self.sio.start_background_task(self._snapshot_loop)
+
+    def on_disconnect(self, sid, reason=None):
+        autopilot = self.autopilots.pop(sid, None)
+        if autopilot is None:
+            return
+        self.finished.append(autopilot)
+        log.info("%s disconnected after %d frames (%d bad): %s", autopilot.name,
+                 autopilot.frames, autopilot.bad_frames, json.dumps(autopilot.summary()))
+        self._snapshot(autopilot)
+
+    def on_telemetry(self, sid, data=None):
+        autopilot = self.autopilots.get(sid)
+        if autopilot is None:  # cannot happen with CompatServer; be safe anyway
+            autopilot = self.autopilots[sid] = Autopilot.create(self.ground_truth)
+        event, payload = autopilot.step(data)
+        self.sio.emit(event, payload, to=sid)
+        if self.recorder is not None and event == "data" and autopilot.rover.img is not None:
+            self._record(autopilot, data)
+
+    # Recording and snapshots ---------------------------------------------- #
+    def _record(self, autopilot: Autopilot, data: dict) -> None:
+        import base64
+
+        Rover = autopilot.rover
+        try:
+            self.recorder.write(base64.b64decode(data["image"]), Rover.steer, Rover.throttle,
+                                Rover.brake, Rover.vel, Rover.pos[0], Rover.pos[1],
+                                Rover.pitch, Rover.yaw, Rover.roll)
+        except OSError as exc:
+            log.error("cannot save the camera frame: %s", exc)
+
+    def _snapshot(self, autopilot: Autopilot) -> None:
+        if not self.snapshots or autopilot.rover.pos is None:
+            return
+        prefix = "" if autopilot.name == "rover" else f"{autopilot.name}_"
+        try:
+            path = save_snapshot(autopilot, self.snapshots, prefix)
+            log.debug("snapshot written: %s", path)
+        except OSError as exc:
+            log.error("cannot write snapshot to %s: %s", self.snapshots, exc)
+
+    def _snapshot_loop(self) -> None:
+        while True:
+            self.sio.sleep(self.snapshot_every)
+            for autopilot in list(self.autopilots.values()):
+                self._snapshot(autopilot)
+
+    def final_snapshots(self) -> None:
+        """Snapshot every rover still connected (on shutdown)."""
+        for autopilot in list(self.autopilots.values()):
+            self._snapshot(autopilot)
+
+    def close(self) -> None:
+        self.final_snapshots()
+        if self.recorder is not None:
+            self.recorder.close()
+
+    # Serving -------------------------------------------------------------- #
+    def listen(self, host: str, port: int):
+        """Bind the listening socket (raises OSError if the port is taken)."""
+        import eventlet
+
+        return eventlet.listen((host, port))
+
+    def serve(self, sock) -> None:
+        """Serve until KeyboardInterrupt/SystemExit (Ctrl-C or SIGTERM)."""
+        import eventlet.wsgi
+
+        eventlet.wsgi.server(sock, self.app, log_output=log.isEnabledFor(logging.DEBUG),
+                             log=logging.getLogger("eventlet.wsgi"))
+
+
+def _raise_keyboard_interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        description="Autopilot server for the Udacity rover simulator (Autonomous Mode). "
+                    "Start it, then choose Autonomous Mode in the simulator; or run a "
+                    "headless mission with --sim.")
+    parser.add_argument("image_folder", nargs="?", type=Path, default=None,
+                        help="save every camera frame here (as the Udacity starter does) "
+                             "plus robot_log.csv in the training-mode format, for replay.py")
+    parser.add_argument("--host", default=DEFAULT_HOST,
+                        help="address to listen on (default: %(default)s, all interfaces; "
+                             "the simulator connects to 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=DEFAULT_PORT,
+                        help="TCP port (default: %(default)s, the simulator's)")
+    parser.add_argument("--ground-truth", type=Path, default=DEFAULT_GROUND_TRUTH,
+                        help="map_bw.png to score mapping against (default: %(default)s; "
+                             "use Udacity's calibration_images/map_bw.png with the Unity "
+                             "simulator)")
+    parser.add_argument("--snapshots", type=Path, default=None, metavar="DIR",
+                        help="write map.png, worldmap.npy and stats.json here (atomically), "
+                             "every --snapshot-every seconds and on disconnect/Ctrl-C/SIGTERM")
+    parser.add_argument("--snapshot-every", type=float, default=None, metavar="SECONDS",
+                        help="period of the snapshots in wall-clock seconds (default: only "
+                             "on disconnect and shutdown)")
+    parser.add_argument("-v", "--verbose", action="store_true",
+                        help="log every frame (mode, pose, commands) and the protocol")
+    sim = parser.add_argument_group(
+        "headless mission (--sim): run the autopilot against roversim, no Unity needed")
+    sim.add_argument("--sim", action="store_true",
+                     help="start this server on a free loopback port and drive the headless "
+                          "simulator through a mission, then print the report")
+    sim.add_argument("--duration", type=float, default=600.0,
+                     help="simulated seconds of the mission (default: %(default)s)")
+    sim.add_argument("--world", type=Path, default=None,
+                     help="ground-truth map_bw.png of the world to drive (default: the "
+                          "project's generated world, calibration_images/map_bw.png)")
+    sim.add_argument("--spawn-points", type=Path, default=None,
+                     help="JSON list of [x, y] rock spawn points (default: the world's own)")
+    sim.add_argument("--seed", type=int, default=0,
+                     help="seed of the samples and start yaw (default: %(default)s)")
+    sim.add_argument("--yaw", type=float, default=None,
+                     help="start yaw in degrees (default: random from the seed)")
+    sim.add_argument("--fps", type=float, default=30.0,
+                     help="simulated frames per second (default: %(default)s)")
+    sim.add_argument("--record", type=Path, default=None, metavar="DIR",
+                     help="record the run as a Udacity-format recording (robot_log.csv + IMG/)")
+    sim.add_argument("--report", type=Path, default=None, metavar="JSON",
+                     help="also write the mission report as JSON here")
+    sim.add_argument("--video", type=Path, default=None, metavar="MP4",
+                     help="write a video of camera, vision image and map")
+    sim.add_argument("--no-progress", action="store_true",
+                     help="no progress bar (default: shown when stderr is a terminal)")
+    return parser
+
+
+def setup_logging(verbose: bool) -> None:
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    for noisy in ("socketio", "engineio", "eventlet.wsgi"):
+        logging.getLogger(noisy).setLevel(logging.INFO if verbose else logging.WARNING)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+    tune_malloc()
+    problem = check_socketio_versions()
+    if problem:
+        log.error("cannot serve the simulator: %s", problem)
+        return 2
+    if args.sim:
+        from roversim.mission import run_mission_from_args
+
+        return run_mission_from_args(args)
+    try:
+        ground_truth = load_ground_truth(args.ground_truth)
+    except (OSError, ValueError) as exc:
+        log.error("%s", exc)
+        return 2
+    server = RoverServer(ground_truth, image_folder=args.image_folder,
+                         snapshots=args.snapshots, snapshot_every=args.snapshot_every)
+    try:
+        sock = server.listen(args.host, args.port)
+    except OSError as exc:
+        log.error("cannot listen on %s:%d: %s", args.host, args.port, exc)
+        return 2
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    log.info("autopilot listening on %s:%d; choose Autonomous Mode in the simulator",
+             args.host, args.port)
+    try:
+        server.serve(sock)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+        log.info("stopped")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
