@@ -32,6 +32,7 @@ import signal
 import sys
 import tempfile
 import time
+import warnings
 from importlib import metadata
 from pathlib import Path
 
@@ -45,6 +46,9 @@ from supporting_functions import (DEFAULT_GROUND_TRUTH, MapStats, RecordingWrite
                                   update_rover)
 
 log = logging.getLogger("rover_drive")
+# The issue asks for eventlet (as the starter used); its import-time
+# deprecation notice is not news to our users.
+warnings.filterwarnings("ignore", message=r"\s*Eventlet is deprecated")
 
 DEFAULT_HOST = "0.0.0.0"
 DEFAULT_PORT = 4567
@@ -133,6 +137,36 @@ except ImportError:  # reported by check_socketio_versions() at startup
     CompatServer = None  # type: ignore[assignment,misc]
 
 
+def fast_apply_mask(data: bytes, mask, length: int | None = None, offset: int = 0) -> bytes:
+    """RFC 6455 unmasking, as eventlet's ``RFC6455WebSocket._apply_mask``.
+
+    Byte i of the result is ``data[i] ^ mask[(offset + i) % 4]``; done as one
+    big-integer XOR instead of a Python loop per byte.
+    """
+    if length is None:
+        length = len(data)
+    if length <= 0:
+        return b""
+    key = bytes(mask[(offset + i) % 4] for i in range(4)) * (length // 4 + 1)
+    return (int.from_bytes(data[:length], "big") ^ int.from_bytes(key[:length], "big")
+            ).to_bytes(length, "big")
+
+
+def speed_up_eventlet_websocket() -> None:
+    """Make eventlet unmask client frames with ``fast_apply_mask``.
+
+    Every frame a websocket client sends is masked. eventlet 0.41 unmasks it
+    one byte at a time in Python, about 5 ms for one 20 kB telemetry message,
+    more than all the autopilot's own work. The replacement gives identical
+    bytes (tests/test_rover_drive.py checks it against eventlet's). It
+    changes a stateless helper of the eventlet module for the whole process,
+    which is what an eventlet server wants anyway; idempotent.
+    """
+    from eventlet import websocket as eventlet_websocket
+
+    eventlet_websocket.RFC6455WebSocket._apply_mask = staticmethod(fast_apply_mask)
+
+
 # --------------------------------------------------------------------------- #
 # Commands
 # --------------------------------------------------------------------------- #
@@ -195,6 +229,7 @@ class Autopilot:
             self.bad_frames += 1
             log.warning("%s: bad telemetry (frame %d), answered with a safe command: %s",
                         self.name, self.frames, exc)
+            self._log_rate()
             return self.safe_command()
         try:
             update_rover(Rover, telemetry, time.time() if now is None else now)
@@ -300,8 +335,10 @@ class RoverServer:
         self.autopilots: dict[str, Autopilot] = {}
         self.finished: list[Autopilot] = []  # disconnected rovers, for reports
         self.connections = 0
+        self.rovers = 0  # connections that sent telemetry
         self.recorder = (RecordingWriter(image_folder, image_subdir="", prefix="")
                          if image_folder is not None else None)
+        speed_up_eventlet_websocket()
         self.sio = make_socketio_server(async_mode="eventlet", async_handlers=False,
                                         cors_allowed_origins="*")
         self.app = socketio.WSGIApp(self.sio, Flask(__name__))
@@ -309,13 +346,14 @@ class RoverServer:
         self.sio.on("disconnect", self.on_disconnect)
         self.sio.on("telemetry", self.on_telemetry)
         self._snapshot_task = None
+        self._stop_requested = False
 
     # Handlers ------------------------------------------------------------- #
     def on_connect(self, sid, environ, auth=None):
         self.connections += 1
-        name = "rover" if self.connections == 1 else f"rover{self.connections}"
-        self.autopilots[sid] = Autopilot.create(self.ground_truth, name=name)
-        log.info("%s connected (%s)", name, environ.get("REMOTE_ADDR", "?"))
+        self.autopilots[sid] = Autopilot.create(self.ground_truth, name=f"connection {self.connections}")
+        log.info("simulator connected from %s (connection %d)", environ.get("REMOTE_ADDR", "?"),
+                 self.connections)
         # As the starter: one zero command starts a request/response chain.
         self.sio.emit("data", data_payload(0, 0, 0), to=sid)
         if self.snapshots and self.snapshot_every and self._snapshot_task is None:
@@ -324,6 +362,9 @@ class RoverServer:
     def on_disconnect(self, sid, reason=None):
         autopilot = self.autopilots.pop(sid, None)
         if autopilot is None:
+            return
+        if autopilot.frames == 0:
+            log.info("%s closed before sending telemetry", autopilot.name)
             return
         self.finished.append(autopilot)
         log.info("%s disconnected after %d frames (%d bad): %s", autopilot.name,
@@ -334,6 +375,9 @@ class RoverServer:
         autopilot = self.autopilots.get(sid)
         if autopilot is None:  # cannot happen with CompatServer; be safe anyway
             autopilot = self.autopilots[sid] = Autopilot.create(self.ground_truth)
+        if autopilot.frames == 0:  # rovers are named in the order they start driving
+            self.rovers += 1
+            autopilot.name = "rover" if self.rovers == 1 else f"rover{self.rovers}"
         event, payload = autopilot.step(data)
         self.sio.emit(event, payload, to=sid)
         if self.recorder is not None and event == "data" and autopilot.rover.img is not None:
@@ -384,16 +428,38 @@ class RoverServer:
 
         return eventlet.listen((host, port))
 
-    def serve(self, sock) -> None:
-        """Serve until KeyboardInterrupt/SystemExit (Ctrl-C or SIGTERM)."""
+    def serve(self, sock, stop_signals=(signal.SIGINT, signal.SIGTERM)) -> None:
+        """Serve until one of ``stop_signals`` arrives (Ctrl-C, SIGTERM) or ``stop()``.
+
+        The signal handlers only set a flag; the main greenlet polls it, so a
+        signal that lands while a telemetry handler runs cannot be swallowed
+        by the web server's own error handling.
+        """
+        import eventlet
         import eventlet.wsgi
 
-        eventlet.wsgi.server(sock, self.app, log_output=log.isEnabledFor(logging.DEBUG),
-                             log=logging.getLogger("eventlet.wsgi"))
+        self._stop_requested = False
 
+        def request_stop(signum, frame):
+            log.info("signal %d received, stopping", signum)
+            self._stop_requested = True
 
-def _raise_keyboard_interrupt(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
+        previous = {sig: signal.signal(sig, request_stop) for sig in stop_signals}
+        server = eventlet.spawn(eventlet.wsgi.server, sock, self.app,
+                                log_output=log.isEnabledFor(logging.DEBUG),
+                                log=logging.getLogger("eventlet.wsgi"))
+        try:
+            while not self._stop_requested and not server.dead:
+                eventlet.sleep(0.1)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            server.kill()
+            sock.close()
+
+    def stop(self) -> None:
+        """Ask ``serve()`` to return (from another greenlet)."""
+        self._stop_requested = True
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -481,13 +547,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         log.error("cannot listen on %s:%d: %s", args.host, args.port, exc)
         return 2
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     log.info("autopilot listening on %s:%d; choose Autonomous Mode in the simulator",
              args.host, args.port)
     try:
         server.serve(sock)
-    except KeyboardInterrupt:
-        pass
     finally:
         server.close()
         log.info("stopped")

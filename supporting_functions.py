@@ -237,7 +237,12 @@ def decode_image(b64: str) -> tuple[np.ndarray, bytes]:
         raw = base64.b64decode(b64, validate=False)
     except (ValueError, TypeError) as exc:
         raise ValueError(f"image is not base64 ({exc})") from None
-    bgr = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+    if not raw:
+        raise ValueError("image is empty after base64 decoding")
+    try:
+        bgr = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+    except cv2.error:
+        bgr = None
     if bgr is None:
         raise ValueError(f"image is not a JPEG/PNG ({len(raw)} bytes)")
     if bgr.shape != IMAGE_SHAPE:
@@ -262,7 +267,7 @@ def parse_telemetry(data: object) -> Telemetry:
             return
         try:
             value = parse(data[key])
-        except (ValueError, TypeError) as exc:
+        except Exception as exc:  # any malformed value is a problem to report
             shown = repr(data[key]) if key != "image" else f"<{len(str(data[key]))} chars>"
             problems.append(f"{key}: {exc} (got {shown[:60]})")
             return

@@ -1,0 +1,31 @@
+"""Shared test helpers: repo on sys.path, the real Udacity data, free ports."""
+from __future__ import annotations
+
+import socket
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+UDACITY = REPO.parent / "shared" / "udacity"
+
+
+def udacity_dir() -> Path:
+    """The real Udacity data (read-only, never copied into the repo)."""
+    return UDACITY
+
+
+requires_udacity = pytest.mark.skipif(
+    not (UDACITY / "test_dataset" / "robot_log.csv").is_file(),
+    reason=f"real Udacity data not found at {UDACITY} (../shared/udacity beside the repo)")
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
