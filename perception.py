@@ -199,19 +199,28 @@ def update_worldmap(worldmap: np.ndarray, nav_xy, obstacle_xy, rock_xy) -> None:
     Green (1): 255 where a rock is seen. Blue (2): 255 where navigable is seen,
     reset where an obstacle is seen (obstacles come first, navigable wins).
     A cell seen several times in one frame counts once, as with NumPy's
-    fancy-index ``+=``; each list of cells is reduced to its unique cells
-    first, which is what keeps this cheap (a frame has ~20000 obstacle pixels
-    but a few hundred obstacle cells).
+    fancy-index ``+=``.
     """
     size = worldmap.shape[1]
+    update_worldmap_cells(worldmap, *(np.asarray(y) * size + np.asarray(x)
+                                      for x, y in (nav_xy, obstacle_xy, rock_xy)))
+
+
+def update_worldmap_cells(worldmap: np.ndarray, nav: np.ndarray, obstacle: np.ndarray,
+                          rock: np.ndarray) -> None:
+    """``update_worldmap`` with flat cell indices (``y * 200 + x``).
+
+    Each list is reduced to its unique cells first, which is what keeps this
+    cheap: a frame has ~20000 obstacle pixels but a few hundred obstacle cells.
+    """
     cells = worldmap.reshape(-1, 3)
 
-    def unique(xy) -> np.ndarray:
-        seen = np.zeros(worldmap.shape[0] * size, dtype=bool)
-        seen[np.asarray(xy[1]) * size + np.asarray(xy[0])] = True
+    def unique(flat: np.ndarray) -> np.ndarray:
+        seen = np.zeros(cells.shape[0], dtype=bool)
+        seen[flat] = True
         return np.flatnonzero(seen)
 
-    nav, obstacle, rock = unique(nav_xy), unique(obstacle_xy), unique(rock_xy)
+    nav, obstacle, rock = unique(nav), unique(obstacle), unique(rock)
     cells[obstacle, 0] += 2
     cells[nav, 0] = 0
     cells[rock, 1] = 255
@@ -237,10 +246,8 @@ def perception_step(Rover: RoverState) -> RoverState:
 
     nav_px, obstacle_px, rock_px = (m.view(bool) for m in (nav, obstacles, rock))
     x_world, y_world = world_cells(Rover.pos[0], Rover.pos[1], Rover.yaw)
-    update_worldmap(Rover.worldmap,
-                    (x_world[nav_px], y_world[nav_px]),
-                    (x_world[obstacle_px], y_world[obstacle_px]),
-                    (x_world[rock_px], y_world[rock_px]))
+    cells = y_world * WORLD_SIZE + x_world  # flat world-map index of every pixel
+    update_worldmap_cells(Rover.worldmap, cells[nav_px], cells[obstacle_px], cells[rock_px])
 
     # Polar coordinates of the navigable pixels (to_polar_coords of
     # rover_coords(nav), precomputed per pixel).

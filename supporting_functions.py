@@ -397,7 +397,7 @@ def map_statistics(worldmap: np.ndarray, ground_truth: np.ndarray,
     mapped = round(100.0 * int(good) / max(int(np.count_nonzero(truth)), 1), 1)
     fidelity = round(100.0 * int(good) / int(total), 1) if total else 0.0
     located = []
-    rock_y, rock_x = worldmap[:, :, 1].nonzero()
+    rock_y, rock_x = np.nonzero(worldmap[:, :, 1] > 0)  # (a strided nonzero is slow)
     if samples_pos is not None:
         for sx, sy in zip(*samples_pos):
             located.append(bool(rock_x.size) and bool(
@@ -424,13 +424,13 @@ def map_view(Rover: RoverState, stats: MapStats | None = None) -> np.ndarray:
     worldmap = Rover.worldmap
     if stats is None:
         stats = map_statistics(worldmap, Rover.ground_truth, Rover.samples_pos)
-    navigable = worldmap[:, :, 2]
-    obstacle = worldmap[:, :, 0]
-    if obstacle.max() > 0:
-        obstacle = obstacle * (255.0 / obstacle[obstacle > 0].mean())
-    if navigable.max() > 0:
-        navigable = navigable * (255.0 / navigable[navigable > 0].mean())
-    obstacle = np.where(navigable >= obstacle, 0, obstacle)
+    navigable = np.ascontiguousarray(worldmap[:, :, 2])
+    obstacle = np.ascontiguousarray(worldmap[:, :, 0])
+    for channel in (obstacle, navigable):  # scale the mean of the nonzero cells to 255
+        count = np.count_nonzero(channel)
+        if count:
+            channel *= 255.0 * count / channel.sum(dtype=np.float64)
+    obstacle[navigable >= obstacle] = 0
     plotmap = np.zeros((WORLD_SIZE, WORLD_SIZE, 3), dtype=np.uint8)
     plotmap[:, :, 0] = np.clip(obstacle, 0, 255)
     plotmap[:, :, 2] = np.clip(navigable, 0, 255)
