@@ -347,6 +347,9 @@ class RoverServer:
         self.sio.on("telemetry", self.on_telemetry)
         self._snapshot_task = None
         self._stop_requested = False
+        # Optional observer called after each answered telemetry as
+        # on_step(autopilot, data, event), e.g. the mission's video writer.
+        self.on_step = None
 
     # Handlers ------------------------------------------------------------- #
     def on_connect(self, sid, environ, auth=None):
@@ -382,6 +385,11 @@ class RoverServer:
         self.sio.emit(event, payload, to=sid)
         if self.recorder is not None and event == "data" and autopilot.rover.img is not None:
             self._record(autopilot, data)
+        if self.on_step is not None:
+            try:
+                self.on_step(autopilot, data, event)
+            except Exception:  # an observer must not stall the simulator
+                log.exception("on_step observer failed")
 
     # Recording and snapshots ---------------------------------------------- #
     def _record(self, autopilot: Autopilot, data: dict) -> None:
@@ -424,9 +432,17 @@ class RoverServer:
     # Serving -------------------------------------------------------------- #
     def listen(self, host: str, port: int):
         """Bind the listening socket (raises OSError if the port is taken)."""
+        import socket
+
         import eventlet
 
-        return eventlet.listen((host, port))
+        sock = eventlet.listen((host, port))
+        # Replies go out as several writes in a row (3 chains per frame with
+        # the simulator): without TCP_NODELAY, Nagle's algorithm holds each
+        # last segment until the peer's delayed ACK, ~40 ms. Accepted sockets
+        # inherit the option on Linux.
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return sock
 
     def serve(self, sock, stop_signals=(signal.SIGINT, signal.SIGTERM)) -> None:
         """Serve until one of ``stop_signals`` arrives (Ctrl-C, SIGTERM) or ``stop()``.

@@ -1,0 +1,118 @@
+"""``python -m roversim``: run the headless rover simulator against an autopilot server.
+
+The simulator connects to the autopilot (e.g. ``python rover_drive.py``) like the Unity
+simulator in autonomous mode, runs lock-step for ``--duration`` simulated seconds and prints
+the final report as JSON on stdout. Exit codes: 0 = run completed (even if the rover did
+badly), 1 = run ended early (stall / disconnect), 2 = could not connect, 3 = bad arguments.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+logger = logging.getLogger("roversim")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m roversim",
+        description="Headless imitation of the Udacity rover simulator (autonomous mode). It connects "
+        "to an autopilot Socket.IO server like Unity does and prints a JSON report when done.",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="autopilot server host (default %(default)s)")
+    p.add_argument("--port", type=int, default=4567, help="autopilot server port (default %(default)s)")
+    p.add_argument("--world", type=Path, default=None,
+                   help="ground-truth map PNG (Udacity map_bw.png format, 200x200, white = navigable); "
+                   "default: the project's generated world (World.default())")
+    p.add_argument("--spawn-points", type=Path, default=None,
+                   help="JSON list of [x, y] sample spawn points for --world (default: derived from the map)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed for the sample placement and the random start yaw (default: random)")
+    p.add_argument("--yaw", type=float, default=None,
+                   help="start yaw in degrees CCW from +x (default: the world's, else random as in Unity)")
+    p.add_argument("--fps", type=float, default=30.0, help="rendered frames per simulated second (default %(default)s)")
+    p.add_argument("--duration", type=float, default=600.0, help="simulated seconds to run (default %(default)s)")
+    p.add_argument("--locale", default="en-US", choices=["en-US", "de-DE", "fr-FR"],
+                   help="culture of the telemetry numbers and of float.Parse for commands (default %(default)s)")
+    p.add_argument("--separator", default=";", choices=[";", ","],
+                   help="list separator in position / samples_x / samples_y (';' = builds after 2017-05-30, "
+                   "',' = older builds; default %(default)s)")
+    p.add_argument("--record", type=Path, default=None, metavar="DIR",
+                   help="write a Udacity training-mode recording (robot_log.csv + IMG/) of every frame to DIR")
+    p.add_argument("--report", type=Path, default=None, metavar="FILE", help="also write the final report JSON to FILE")
+    p.add_argument("--progress", action="store_true",
+                   help="print one JSON line of progress per simulated second on stdout (sim_time, frames, "
+                   "distance, samples_collected, pickups, ...)")
+    p.add_argument("--connect-timeout", type=float, default=30.0,
+                   help="wall-clock seconds to keep retrying the connection, like Unity (default %(default)s)")
+    p.add_argument("--stall-timeout", type=float, default=10.0,
+                   help="wall-clock seconds without an answer before the run stops as stalled (default %(default)s)")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr (-vv for debug)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, stream=sys.stderr, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.fps <= 0 or args.duration <= 0:
+        print("--fps and --duration must be positive", file=sys.stderr)
+        return 3
+
+    from .client import SimClient
+    from .simulator import RoverSim
+    from .world import World
+
+    if args.world is not None:
+        world = World.from_map_bw(args.world, args.spawn_points, seed=args.seed or 0)
+    else:
+        world = World.default()
+        if args.spawn_points is not None:
+            logger.warning("--spawn-points is only used with --world")
+    sim = RoverSim(world, fps=args.fps, locale=args.locale, separator=args.separator)
+    sim.reset(seed=args.seed, yaw=args.yaw)
+    start = (sim.dynamics.x, sim.dynamics.y)
+    logger.info("world %s, start (%.2f, %.2f) yaw %.1f, samples %s", getattr(world, "name", "?"),
+                start[0], start[1], sim.dynamics.yaw, [(s.x, s.y) for s in sim.samples])
+
+    last_second = [-1]
+
+    def on_frame(tel: dict[str, str], info: dict[str, Any]) -> None:
+        sec = int(math.floor(info["sim_time"] + 1e-9))
+        if sec > last_second[0]:
+            last_second[0] = sec
+            print(json.dumps({
+                "sim_time": round(info["sim_time"], 3), "frames": info["frame"],
+                "x": round(info["x"], 3), "y": round(info["y"], 3), "yaw": round(info["yaw"], 2),
+                "speed": round(info["speed"], 3), "distance": round(info["distance"], 3),
+                "samples_collected": info["samples_collected"], "pickups": info["pickups_requested"],
+                "picking_up": info["picking_up"], "time_stuck": round(info["time_stuck"], 2),
+                "collisions": info["collisions"], "frozen_forever": info["frozen_forever"],
+            }), flush=True)
+
+    client = SimClient(sim, args.host, args.port, connect_timeout=args.connect_timeout, stall_timeout=args.stall_timeout)
+    try:
+        client.connect()
+    except ConnectionError as exc:
+        logger.error("%s", exc)
+        print(json.dumps({"completed": False, "stop_reason": f"connection failed: {exc}"}), flush=True)
+        return 2
+    report = client.run(args.duration, on_frame=on_frame if args.progress else None, record_dir=args.record)
+    report["world"] = getattr(world, "name", "")
+    report["seed"] = args.seed
+    text = json.dumps(report, indent=2)
+    if args.report is not None:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(text + "\n")
+    print(text, flush=True)
+    sim.close()
+    return 0 if report["completed"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

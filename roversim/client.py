@@ -1,0 +1,329 @@
+"""``SimClient``: run a :class:`~roversim.simulator.RoverSim` as a Socket.IO client exactly like the
+Unity simulator's ``SocketIOComponent`` + ``CommandServer`` (``/work/shared/docs/unity-simulator.md``
+sections 0 and 2), over a raw websocket (``websocket-client``).
+
+Protocol as Unity does it:
+
+* connect to ``ws://HOST:PORT/socket.io/?EIO=4&transport=websocket`` (no polling handshake),
+  retrying until ``connect_timeout`` (Unity retries forever);
+* never send ``40`` (Socket.IO CONNECT); events are ``42["telemetry",{...}]``;
+* answer a server ping ``2`` with ``3``; send an own ping ``2`` every 25 s (pongs ignored);
+* ignore ``40``, ``41``, ACKs, binary frames and events on other namespaces;
+* ``open`` fires twice per connection (websocket OnOpen, then the Engine.IO OPEN packet), each
+  emitting one telemetry;
+* every handled ``data``/``manual``/``pickup``/``fixed_turn`` emits exactly one telemetry; a
+  handler that throws (:class:`~roversim.wire.UnityHandlerError`) emits none (counted, logged);
+  unknown events (``get_samples``) are ignored without a reply.
+
+Deterministic lock-step (our choice; Unity's real frame pacing is wall-clock): the telemetries
+of a frame are sent together; the simulation advances one frame once every outstanding
+telemetry has been answered, and the events handled meanwhile each get one telemetry of the
+*next* frame. Events beyond the outstanding count (the Udacity starter's connect-time ``data``)
+are handled in the current frame; in frame 0 the client waits until ``connect_events`` such
+extra events arrived or ``connect_grace`` s of wall time passed, so the starter server yields
+3 chains per frame as with the real simulator.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import websocket
+
+from .simulator import RoverSim
+from .wire import UnityHandlerError, client_url, decode_packet, encode_event, parse_command
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["SimClient"]
+
+FrameCallback = Callable[[dict[str, str], dict[str, Any]], None]
+
+
+def _recording_writer(folder: str | Path, separator: str) -> Any:
+    try:
+        from supporting_functions import RecordingWriter
+    except ImportError:  # run from elsewhere: the project root is the package's parent
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+        from supporting_functions import RecordingWriter
+    return RecordingWriter(folder, separator=separator)
+
+
+class SimClient:
+    """The simulator as a Socket.IO client of an autopilot server (lock-step, as fast as it answers).
+
+    Args:
+        sim: the simulator (its ``locale``/``separator`` also select the command culture).
+        host, port: the autopilot server (Udacity: 127.0.0.1:4567).
+        connect_timeout: s of wall time to keep retrying the first connection.
+        retry_interval: s between connection attempts.
+        stall_timeout: s of wall time without any message while waiting for answers
+            before the run is stopped as stalled.
+        ping_interval: s between the client's own Engine.IO pings (Unity: 25).
+        connect_grace: s to wait in frame 0 for connect-time events beyond the answers.
+        connect_events: extra events expected at connect (Udacity starter: 1 ``data``).
+    """
+
+    def __init__(
+        self,
+        sim: RoverSim,
+        host: str = "127.0.0.1",
+        port: int = 4567,
+        connect_timeout: float = 30.0,
+        retry_interval: float = 0.5,
+        stall_timeout: float = 10.0,
+        ping_interval: float = 25.0,
+        connect_grace: float = 0.3,
+        connect_events: int = 1,
+    ) -> None:
+        self.sim = sim
+        self.url = client_url(host, port)
+        self.connect_timeout = connect_timeout
+        self.retry_interval = retry_interval
+        self.stall_timeout = stall_timeout
+        self.ping_interval = ping_interval
+        self.connect_grace = connect_grace
+        self.connect_events = connect_events
+        self.ws: websocket.WebSocket | None = None
+        self._reset_counters()
+
+    def _reset_counters(self) -> None:
+        self.telemetries_sent = 0
+        self.replies = 0  # handled events (data/manual/pickup/fixed_turn)
+        self.events_received = 0  # every Socket.IO event, incl. ignored and failing ones
+        self.ignored_events: dict[str, int] = {}
+        self.handler_errors = 0
+        self.handler_error_messages: list[str] = []
+        self.pings_answered = 0
+        self.invalid_packets = 0
+        self.sent_frames: list[str] = []  # for tests / debugging (kept short)
+
+    # ------------------------------------------------------------------ transport
+    def connect(self) -> None:
+        """Open the websocket, retrying like Unity until ``connect_timeout``; raise ConnectionError."""
+        deadline = time.monotonic() + self.connect_timeout
+        attempt = 0
+        while True:
+            attempt += 1
+            try:
+                # Unity's client does not validate UTF-8 either; websocket-client's
+                # pure-Python validation costs ~8 ms per 30 kB reply.
+                self.ws = websocket.create_connection(self.url, timeout=max(1.0, self.retry_interval),
+                                                      skip_utf8_validation=True)
+                logger.info("connected to %s (attempt %d)", self.url, attempt)
+                return
+            except (OSError, websocket.WebSocketException) as exc:
+                if time.monotonic() + self.retry_interval > deadline:
+                    raise ConnectionError(f"could not connect to {self.url} within {self.connect_timeout} s: {exc}") from exc
+                logger.debug("connect attempt %d failed: %s", attempt, exc)
+                time.sleep(self.retry_interval)
+
+    def _send(self, text: str) -> None:
+        assert self.ws is not None
+        self.ws.send(text)
+        if len(self.sent_frames) < 200:
+            self.sent_frames.append(text if len(text) < 300 else text[:300] + "...")
+
+    def _send_telemetry(self, n: int = 1) -> None:
+        if n <= 0:
+            return
+        frame = encode_event("telemetry", self.sim.telemetry())
+        for _ in range(n):
+            self._send(frame)
+            self.telemetries_sent += 1
+
+    def close(self) -> None:
+        """Close the websocket (idempotent)."""
+        if self.ws is not None:
+            try:
+                self.ws.close(timeout=1.0)  # waits for the server's close frame
+            except Exception:  # pragma: no cover - closing a broken socket
+                pass
+            self.ws = None
+
+    # ------------------------------------------------------------------ main loop
+    def run(
+        self,
+        duration_s: float,
+        on_frame: FrameCallback | None = None,
+        record_dir: str | Path | None = None,
+    ) -> dict[str, Any]:
+        """Connect (if needed) and drive the simulation for ``duration_s`` s of simulated time.
+
+        ``on_frame(telemetry, info)`` is called after every frame advance. ``record_dir``
+        writes a Udacity training-mode recording (``robot_log.csv`` + ``IMG/``) of every frame.
+        Returns the report dict (see :meth:`report`). Raises ConnectionError if the first
+        connection fails.
+        """
+        if self.ws is None:
+            self.connect()
+        assert self.ws is not None
+        self._reset_counters()
+        sim = self.sim
+        writer = _recording_writer(record_dir, sim.separator) if record_dir else None
+        start_stamp = _dt.datetime.now()
+        start_xy = (sim.dynamics.x, sim.dynamics.y)
+        wall0 = time.monotonic()
+        self.stop_reason = "completed"
+        self.stalled = False
+        self.disconnected = False
+
+        pending = 0  # telemetries sent and not yet answered
+        queued = 0  # handled events whose telemetry goes out with the next frame
+        last_msg = time.monotonic()
+        next_ping = time.monotonic() + self.ping_interval
+        grace_start: float | None = None
+
+        # 'open' #1: websocket OnOpen
+        self._send_telemetry(1)
+        pending += 1
+        poll = 0.05
+        try:
+            while sim.time < duration_s - 1e-9:
+                # ---- advance when every outstanding telemetry has been answered
+                if pending == 0 and queued > 0:
+                    ready = True
+                    if sim.frame == 0 and self.connect_events > 0:
+                        now = time.monotonic()
+                        grace_start = now if grace_start is None else grace_start
+                        extra = self.replies + self.handler_errors - self.telemetries_sent
+                        ready = extra >= self.connect_events or now - grace_start >= self.connect_grace
+                    if ready:
+                        tel, info = sim.step()
+                        if on_frame is not None:
+                            on_frame(tel, info)
+                        if writer is not None:
+                            self._record(writer, start_stamp)
+                        self._send_telemetry(queued)
+                        pending, queued = queued, 0
+                        last_msg = time.monotonic()
+                        continue
+                # ---- receive
+                now = time.monotonic()
+                if now >= next_ping:
+                    self._send("2")
+                    next_ping = now + self.ping_interval
+                if now - last_msg > self.stall_timeout:
+                    self.stalled = True
+                    self.stop_reason = (
+                        f"stalled: no message for {self.stall_timeout:g} s "
+                        f"({pending} telemetries unanswered, {self.handler_errors} handler errors)"
+                    )
+                    logger.warning(self.stop_reason)
+                    break
+                wait = poll
+                if grace_start is not None and sim.frame == 0:
+                    wait = min(poll, max(0.0, grace_start + self.connect_grace - now) + 1e-3)
+                self.ws.settimeout(max(1e-3, wait))
+                try:
+                    msg = self.ws.recv()
+                except websocket.WebSocketTimeoutException:
+                    continue
+                except (websocket.WebSocketConnectionClosedException, ConnectionError, OSError) as exc:
+                    self.disconnected = True
+                    self.stop_reason = f"server disconnected: {exc or 'connection closed'}"
+                    logger.warning(self.stop_reason)
+                    break
+                if isinstance(msg, bytes):
+                    continue  # binary frames are ignored
+                if msg == "":
+                    self.disconnected = True
+                    self.stop_reason = "server disconnected: connection closed"
+                    break
+                pkt = decode_packet(msg)
+                if pkt.kind == "ping":
+                    self._send("3" + msg[1:])
+                    self.pings_answered += 1
+                elif pkt.kind == "open":
+                    last_msg = time.monotonic()
+                    # 'open' #2: Engine.IO OPEN packet (HandleOpen)
+                    self._send_telemetry(1)
+                    pending += 1
+                elif pkt.kind == "close":
+                    self.disconnected = True
+                    self.stop_reason = "server closed the Engine.IO session"
+                    break
+                elif pkt.kind == "event":
+                    last_msg = time.monotonic()  # pings do not count as progress
+                    self.events_received += 1
+                    pending, queued = self._handle_event(pkt.name or "", pkt.data, pending, queued)
+                elif pkt.kind == "invalid":
+                    self.invalid_packets += 1
+                    logger.debug("invalid packet ignored: %s (%s)", msg[:80], pkt.detail)
+                else:
+                    logger.debug("packet ignored: %s (%s)", msg[:80], pkt.detail)
+        finally:
+            if writer is not None:
+                writer.close()
+            self.close()
+        self.wall_time = time.monotonic() - wall0
+        return self.report(start_xy)
+
+    def _handle_event(self, name: str, data: Any, pending: int, queued: int) -> tuple[int, int]:
+        try:
+            cmd = parse_command(name, data, self.sim.locale)
+        except UnityHandlerError as exc:
+            self.handler_errors += 1
+            msg = f"handler for {name!r} threw ({exc}); no telemetry is sent for it (the chain stalls, as in Unity)"
+            if len(self.handler_error_messages) < 20:
+                self.handler_error_messages.append(msg)
+            logger.warning(msg)
+            return max(0, pending - 1), queued
+        if not cmd.replies:
+            self.ignored_events[name] = self.ignored_events.get(name, 0) + 1
+            logger.debug("event %r ignored (no handler)", name)
+            return pending, queued
+        self.sim.apply(cmd)
+        self.replies += 1
+        return max(0, pending - 1), queued + 1
+
+    def _record(self, writer: Any, start_stamp: _dt.datetime) -> None:
+        sim = self.sim
+        d = sim.dynamics
+        th, br, st = sim.applied
+        writer.write(
+            sim.image_jpeg(), st, th, br, d.speed, d.x, d.y, d.pitch_unity, d.yaw, d.roll_unity,
+            start_stamp + _dt.timedelta(seconds=sim.time),
+        )
+
+    # ------------------------------------------------------------------ report
+    def report(self, start_xy: tuple[float, float] | None = None) -> dict[str, Any]:
+        """Summary of the run (units: s of simulated time unless ``wall``, m)."""
+        sim = self.sim
+        info = sim.info()
+        sx, sy = start_xy if start_xy is not None else sim.world.start_pos
+        rep = {
+            "completed": self.stop_reason == "completed",
+            "stop_reason": self.stop_reason,
+            "sim_time": round(sim.time, 6),
+            "frames": sim.frame,
+            "fps": sim.fps,
+            "telemetries_sent": self.telemetries_sent,
+            "replies": self.replies,
+            "events_received": self.events_received,
+            "ignored_events": dict(self.ignored_events),
+            "handler_errors": self.handler_errors,
+            "handler_error_messages": list(self.handler_error_messages),
+            "stalled": self.stalled,
+            "disconnected": self.disconnected,
+            "pings_answered": self.pings_answered,
+            "distance_driven": info["distance"],
+            "distance_from_start": math.hypot(info["x"] - sx, info["y"] - sy),
+            "time_stuck": info["time_stuck"],
+            "collisions": info["collisions"],
+            "samples_collected": info["samples_collected"],
+            "samples_remaining": len(info["samples_remaining"]),
+            "pickups_requested": info["pickups_requested"],
+            "frozen_forever": info["frozen_forever"],
+            "warnings": info["warnings"],
+            "final_pose": {"x": info["x"], "y": info["y"], "yaw": info["yaw"]},
+            "wall_time": round(getattr(self, "wall_time", 0.0), 3),
+        }
+        if rep["frozen_forever"]:
+            rep["warnings"] = rep["warnings"] + ["frozen_forever: a pickup without a near sample froze the rover for good"]
+        return rep

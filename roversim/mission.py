@@ -1,0 +1,258 @@
+"""The one-command mission: the autopilot server drives the headless simulator.
+
+``python rover_drive.py --sim`` (see ``--help``) runs this: the autopilot
+server (``rover_drive.RoverServer``, eventlet) listens on a free loopback
+port in this process, and the simulator runs as its own process,
+``python -m roversim``, connecting to it exactly as the Unity simulator
+would. The simulator prints one JSON line of progress per simulated second;
+the server holds the map. At the end the two are merged into one report:
+
+    mapped %, fidelity %, rocks located, rocks collected, simulated time,
+    distance driven, time stuck, distance from start at the end, ...
+
+printed as a table and as JSON (``--report out.json``), with the final
+world-map snapshot in ``--snapshots DIR`` (default ``runs/sim``) and, with
+``--video out.mp4``, a video of camera | vision image / map.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger("roversim.mission")
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_OUTPUT = Path("runs") / "sim"
+
+
+def world_ground_truth(world_path: Path | None) -> np.ndarray:
+    """The ground truth the mission is scored against: the world's own map."""
+    from supporting_functions import DEFAULT_GROUND_TRUTH, load_ground_truth
+
+    return load_ground_truth(world_path or DEFAULT_GROUND_TRUTH)
+
+
+def sim_command(port: int, args: argparse.Namespace, report_path: Path) -> list[str]:
+    """The ``python -m roversim`` command line for this mission."""
+    cmd = [sys.executable, "-m", "roversim", "--host", "127.0.0.1", "--port", str(port),
+           "--seed", str(args.seed), "--fps", str(args.fps), "--duration", str(args.duration),
+           "--report", str(report_path), "--progress"]
+    for flag, value in (("--world", args.world), ("--spawn-points", args.spawn_points),
+                        ("--yaw", args.yaw), ("--record", args.record)):
+        if value is not None:
+            cmd += [flag, str(value)]
+    if args.verbose:
+        cmd.append("-v")
+    return cmd
+
+
+class VideoHook:
+    """Writes one video frame per simulated frame (the 3 telemetry chains of a
+    frame carry the same image; repeats are skipped)."""
+
+    def __init__(self, path: Path, fps: float):
+        from supporting_functions import VideoWriter
+
+        self.writer = VideoWriter(path, fps)
+        self._last_image: str | None = None
+
+    def __call__(self, autopilot, data: Any, event: str) -> None:
+        from perception import perspect_transform
+        from supporting_functions import compose_video_frame, map_view
+
+        image = data.get("image") if isinstance(data, dict) else None
+        rover = autopilot.rover
+        if not image or image == self._last_image or rover.img is None:
+            return
+        self._last_image = image
+        self.writer.write(compose_video_frame(rover.img, perspect_transform(rover.img),
+                                              rover.vision_image, map_view(rover)))
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def format_table(report: dict) -> str:
+    """The human-readable summary of a mission report."""
+    rows = [
+        ("mapped", f"{report['mapped_percent']:.1f} %"),
+        ("fidelity", f"{report['fidelity_percent']:.1f} %"),
+        ("rocks located", f"{report['rocks_located']} / {report['samples_total']}"),
+        ("rocks collected", f"{report['rocks_collected']}"),
+        ("simulated time", f"{report['sim_time']:.1f} s"),
+        ("distance driven", f"{report['distance_driven']:.1f} m"),
+        ("time stuck", f"{report['time_stuck']:.1f} s"),
+        ("distance from start", f"{report['distance_from_start']:.1f} m"),
+        ("frames / telemetries", f"{report['frames']} / {report['telemetries_sent']}"),
+        ("wall time", f"{report['wall_time']:.1f} s ({report['speedup']:.1f}x real time)"),
+        ("passes Udacity bar", "yes" if report["passes_udacity_bar"] else "no"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    lines = [f"  {k.ljust(width)}  {v}" for k, v in rows]
+    for warning in report.get("warnings", []):
+        lines.append(f"  WARNING: {warning}")
+    return "\n".join(["mission report", *lines])
+
+
+def run_mission(args: argparse.Namespace) -> dict:
+    """Run one mission; returns the merged report (see the module docstring)."""
+    import eventlet
+    from eventlet.green import subprocess as green_subprocess
+
+    from rover_drive import RoverServer, save_snapshot
+
+    output = Path(args.snapshots or DEFAULT_OUTPUT)
+    output.mkdir(parents=True, exist_ok=True)
+    truth = world_ground_truth(args.world)
+    server = RoverServer(truth, snapshots=output, snapshot_every=args.snapshot_every)
+    video = VideoHook(args.video, args.fps) if args.video else None
+    if video is not None:
+        server.on_step = video
+    sock = server.listen("127.0.0.1", 0)
+    port = sock.getsockname()[1]
+    wsgi = eventlet.spawn(server.serve, sock, stop_signals=())
+
+    report_file = Path(tempfile.mkstemp(prefix="roversim-report-", suffix=".json")[1])
+    cmd = sim_command(port, args, report_file)
+    log.info("simulator: %s", " ".join(cmd))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    proc = green_subprocess.Popen(cmd, stdout=green_subprocess.PIPE, env=env, cwd=os.getcwd())
+
+    bar = None
+    if not args.no_progress and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.duration, unit="sim s", desc="mission",
+                   bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}")
+
+    interrupted = False
+    progress: dict = {}
+    started = time.monotonic()
+
+    def stop_early(signum, frame):
+        nonlocal interrupted
+        interrupted = True
+        log.warning("interrupted: stopping the simulator")
+        proc.terminate()
+
+    previous = {s: signal.signal(s, stop_early) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        for line in proc.stdout:
+            line = line.decode("utf-8", "replace").strip()
+            if not line.startswith("{"):
+                continue
+            try:
+                progress = json.loads(line)
+            except ValueError:
+                continue
+            if bar is not None and "sim_time" in progress:
+                stats = next(iter(server.autopilots.values()), None)
+                stats = stats.stats if stats is not None else None
+                bar.n = min(progress["sim_time"], args.duration)
+                bar.set_postfix_str(
+                    (f"mapped {stats.mapped:.1f}% fidelity {stats.fidelity:.1f}% "
+                     f"located {stats.located} " if stats else "")
+                    + f"collected {progress.get('samples_collected', 0)}", refresh=True)
+        returncode = proc.wait()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if bar is not None:
+            bar.close()
+        # Let the server notice the disconnect, then stop it.
+        for _ in range(50):
+            if not server.autopilots:
+                break
+            eventlet.sleep(0.02)
+        server.stop()
+        wsgi.wait()
+        if video is not None:
+            video.close()
+
+    try:
+        sim_report = json.loads(report_file.read_text()) if report_file.stat().st_size else {}
+    except (OSError, ValueError):
+        sim_report = {}
+    finally:
+        report_file.unlink(missing_ok=True)
+    rovers = server.finished + list(server.autopilots.values())
+    if not rovers:
+        raise RuntimeError(f"the simulator never drove (exit code {returncode}); "
+                           "run with -v to see its log")
+    autopilot = rovers[-1]
+    server.close()
+    snapshot = save_snapshot(autopilot, output)
+    summary = autopilot.summary()
+    warnings = list(sim_report.get("warnings", []))
+    if interrupted:
+        warnings.append("mission interrupted before its end")
+    if returncode not in (0, None) and not interrupted:
+        warnings.append(f"simulator stopped early: {sim_report.get('stop_reason', returncode)}")
+    wall = time.monotonic() - started
+    sim_time = float(sim_report.get("sim_time", progress.get("sim_time", 0.0)))
+    report = {
+        "mapped_percent": summary["mapped_percent"],
+        "fidelity_percent": summary["fidelity_percent"],
+        "rocks_located": summary["rocks_located"],
+        "rocks_collected": int(sim_report.get("samples_collected", summary["rocks_collected"])),
+        "samples_total": int(autopilot.rover.samples_to_find),
+        "sim_time": sim_time,
+        "distance_driven": float(sim_report.get("distance_driven", progress.get("distance", 0.0))),
+        "time_stuck": float(sim_report.get("time_stuck", progress.get("time_stuck", 0.0))),
+        "distance_from_start": float(sim_report.get("distance_from_start", 0.0)),
+        "frames": int(sim_report.get("frames", progress.get("frames", 0))),
+        "telemetries_sent": int(sim_report.get("telemetries_sent", autopilot.frames)),
+        "bad_frames": summary["bad_frames"],
+        "pickups_sent": summary["pickups_sent"],
+        "collisions": sim_report.get("collisions"),
+        "frozen_forever": bool(sim_report.get("frozen_forever", False)),
+        "final_mode": summary["mode"],
+        "world": str(args.world or "default"),
+        "seed": args.seed,
+        "fps": args.fps,
+        "wall_time": round(wall, 2),
+        "speedup": round(sim_time / wall, 2) if wall > 0 else 0.0,
+        "completed": bool(sim_report.get("completed", False)) and not interrupted,
+        "snapshot": str(snapshot),
+        "video": str(args.video) if args.video else None,
+        "record": str(args.record) if args.record else None,
+        "warnings": warnings,
+    }
+    report["passes_udacity_bar"] = (report["mapped_percent"] >= 40
+                                    and report["fidelity_percent"] >= 60
+                                    and report["rocks_located"] >= 1)
+    return report
+
+
+def run_mission_from_args(args: argparse.Namespace) -> int:
+    """Entry point of ``rover_drive.py --sim``: run, print, write the report."""
+    if args.duration <= 0 or args.fps <= 0:
+        log.error("--duration and --fps must be positive")
+        return 2
+    for path, what in ((args.world, "--world"), (args.spawn_points, "--spawn-points")):
+        if path is not None and not Path(path).is_file():
+            log.error("%s: no such file: %s", what, path)
+            return 2
+    try:
+        report = run_mission(args)
+    except (OSError, RuntimeError, ValueError) as exc:
+        log.error("mission failed: %s", exc)
+        return 1
+    print(format_table(report), file=sys.stderr)
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.report:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(text + "\n")
+    return 0 if report["completed"] else 1
