@@ -182,6 +182,7 @@ _ROW_X = np.ascontiguousarray(GRID_X[:, :1])  # (160, 1)
 _COL_Y = np.ascontiguousarray(GRID_Y[:1, :])  # (1, 320)
 
 
+@functools.lru_cache(maxsize=4)  # the simulator repeats each pose (several chains)
 def world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
     """``pix_to_world`` of every top-down pixel: (x cells, y cells), each (160, 320).
 
@@ -189,7 +190,10 @@ def world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, np.nd
     coordinates through ``pix_to_world``) and then picking each mask's pixels
     gives the same cells as ``rover_coords`` + ``pix_to_world`` per mask.
     """
-    return pix_to_world(_ROW_X, _COL_Y, xpos, ypos, yaw, WORLD_SIZE, SCALE)
+    x_world, y_world = pix_to_world(_ROW_X, _COL_Y, xpos, ypos, yaw, WORLD_SIZE, SCALE)
+    x_world.setflags(write=False)
+    y_world.setflags(write=False)
+    return x_world, y_world
 
 
 def update_worldmap(worldmap: np.ndarray, nav_xy, obstacle_xy, rock_xy) -> None:
@@ -228,7 +232,7 @@ def update_worldmap_cells(worldmap: np.ndarray, nav: np.ndarray, obstacle: np.nd
     cells[nav, 2] = 255
 
 
-def perception_step(Rover: RoverState) -> RoverState:
+def perception_step(Rover: RoverState, segmentation: tuple | None = None) -> RoverState:
     """Process ``Rover.img``: update the vision image, world map, polar view and mode.
 
     Needs ``Rover.img`` (RGB 160x320), ``Rover.pos`` (m) and ``Rover.yaw``
@@ -236,9 +240,13 @@ def perception_step(Rover: RoverState) -> RoverState:
     blue), ``worldmap``, ``nav_dists``/``nav_angles`` and, when more than 20
     rock pixels are seen (and the rover is not stuck), ``mode = 'rocking'``
     with the rock's polar coordinates.
+
+    ``segmentation`` may pass ``segment(Rover.img)`` when the caller already
+    has it (the server reuses it for repeated identical frames); it is not
+    modified.
     """
     img = Rover.img
-    warped, nav, obstacles, rock = segment(img)
+    warped, nav, obstacles, rock = segmentation if segmentation is not None else segment(img)
     vision = Rover.vision_image
     vision[:, :, 0] = obstacles * 255
     vision[:, :, 1] = rock * 255

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from decision import decision_step
-from perception import perception_step
+from perception import perception_step, segment
 from supporting_functions import (DEFAULT_GROUND_TRUTH, MapStats, RecordingWriter, RoverState,
                                   TelemetryError, create_output_images, load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
@@ -204,6 +204,10 @@ class Autopilot:
     bad_frames: int = 0
     pickups_sent: int = 0
     stats: MapStats | None = None
+    # The last frame's image as (base64, rgb, jpeg, segmentation): the
+    # simulator sends each rendered frame on every chain (3 with Unity), and
+    # decoding + segmenting the same image again gives the same result.
+    _last_frame: tuple | None = None
     _fps_frames: int = 0
     _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
 
@@ -223,8 +227,9 @@ class Autopilot:
         """
         Rover = self.rover
         self.frames += 1
+        last = self._last_frame
         try:
-            telemetry = parse_telemetry(data)
+            telemetry = parse_telemetry(data, decoded=last[:3] if last else None)
         except TelemetryError as exc:
             self.bad_frames += 1
             log.warning("%s: bad telemetry (frame %d), answered with a safe command: %s",
@@ -233,7 +238,10 @@ class Autopilot:
             return self.safe_command()
         try:
             update_rover(Rover, telemetry, time.time() if now is None else now)
-            perception_step(Rover)
+            if last is None or telemetry.img is not last[1]:
+                last = self._last_frame = (data["image"], telemetry.img, telemetry.jpeg,
+                                           segment(telemetry.img))
+            perception_step(Rover, segmentation=last[3])
             decision_step(Rover)
             pickup = Rover.send_pickup and telemetry.near_sample and not telemetry.picking_up
             Rover.send_pickup = False

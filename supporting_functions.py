@@ -140,6 +140,7 @@ class TelemetryError(ValueError):
 # Characters .NET cultures use to group thousands besides '.' and ','.
 _GROUP_SPACES = dict.fromkeys(map(ord, " \u00a0\u202f\u2009'\u2019_"), None)
 _PLAIN_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+_COMMA_SCIENTIFIC = re.compile(r"[+-]?\d+,\d+[eE][+-]?\d+")
 _SEPARATED = re.compile(r"[+-]?\d[\d.,]*")
 _NON_FINITE = {"nan": math.nan, "infinity": math.inf, "+infinity": math.inf,
                "-infinity": -math.inf, "inf": math.inf, "-inf": -math.inf,
@@ -170,6 +171,8 @@ def parse_float(text: str, decimals: int | None = None) -> float:
             return float(re.sub(r"[.,]", "", m.group(1)) + "." + m.group(2))
     if _PLAIN_FLOAT.fullmatch(s):
         return float(s)
+    if _COMMA_SCIENTIFIC.fullmatch(s):  # "2,093137E-07" from a comma-decimal culture
+        return float(s.replace(",", "."))
     if _SEPARATED.fullmatch(s):
         # The last separator is the decimal point, the others group digits.
         head, sep, tail = s.rpartition("," if s.rfind(",") > s.rfind(".") else ".")
@@ -192,7 +195,7 @@ def parse_number_list(text: str, decimals: int) -> list[float]:
     if ";" in s:
         parts = s.split(";")
     elif "," in s and "." not in s and re.fullmatch(
-            r"-?\d+,\d{%d}(,-?\d+,\d{%d})+" % (decimals, decimals), s):
+            r"-?\d+,\d{%d}(,-?\d+,\d{%d})*" % (decimals, decimals), s):
         # comma-decimal culture AND ',' between values
         pieces = s.split(",")
         parts = [pieces[i] + "," + pieces[i + 1] for i in range(0, len(pieces), 2)]
@@ -250,11 +253,13 @@ def decode_image(b64: str) -> tuple[np.ndarray, bytes]:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), raw
 
 
-def parse_telemetry(data: object) -> Telemetry:
+def parse_telemetry(data: object, decoded: tuple[str, np.ndarray, bytes] | None = None) -> Telemetry:
     """Validate a ``telemetry`` event's data and convert it to numbers.
 
     Raises ``TelemetryError`` naming every missing or bad field; speeds,
-    angles and positions must be finite.
+    angles and positions must be finite. ``decoded`` may hold
+    ``(image_b64, rgb, jpeg)`` of an earlier frame: when this frame's image
+    string is the same, it is not decoded again.
     """
     if not isinstance(data, dict):
         raise TelemetryError([f"telemetry data is {type(data).__name__}, expected an object"])
@@ -301,7 +306,10 @@ def parse_telemetry(data: object) -> Telemetry:
     field("sample_count", count)
     field("samples_x", lambda t: tuple(parse_number_list(t, 2)))
     field("samples_y", lambda t: tuple(parse_number_list(t, 2)))
-    field("image", decode_image)
+    if decoded is not None and isinstance(data.get("image"), str) and data["image"] == decoded[0]:
+        values["image"] = decoded[1], decoded[2]
+    else:
+        field("image", decode_image)
     if "samples_x" in values and "samples_y" in values and \
             len(values["samples_x"]) != len(values["samples_y"]):
         problems.append(f"samples_x/samples_y: {len(values['samples_x'])} x values "
@@ -472,15 +480,16 @@ LOG_HEADER = ("Path", "SteerAngle", "Throttle", "Brake", "Speed", "X_Position",
 def dotnet_float(value: float) -> str:
     """Format like C# ``float.ToString()`` (7 significant digits, "E-07").
 
-    .NET switches to scientific notation when the exponent is below -5 or at
-    least 7, e.g. 2.093137E-07, 99.66999, 0.0002364085.
+    .NET uses fixed point only when -5 < exponent < 7 (the precision), e.g.
+    99.66999 and 0.0002364085, and scientific otherwise: 2.093137E-07,
+    1.338899E-05.
     """
     value = float(value)
     if value == 0 or not math.isfinite(value):
         return "0" if value == 0 else ("NaN" if math.isnan(value) else
                                        ("Infinity" if value > 0 else "-Infinity"))
     exponent = math.floor(math.log10(abs(float(f"{value:.6e}"))))
-    if -5 <= exponent < 7:
+    if -5 < exponent < 7:
         text = f"{value:.{max(6 - exponent, 0)}f}"
         return text.rstrip("0").rstrip(".") if "." in text else text
     mantissa, exp = f"{value:.6E}".split("E")
