@@ -41,7 +41,8 @@ import numpy as np
 from decision import decision_step
 from perception import perception_step, segment
 from supporting_functions import (DEFAULT_GROUND_TRUTH, MapStats, RecordingWriter, RoverState,
-                                  TelemetryError, create_output_images, load_ground_truth,
+                                  TelemetryError, create_output_images, encode_jpeg_b64,
+                                  load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)
 
@@ -250,7 +251,11 @@ class Autopilot:
                 log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
                 return "pickup", {}
             self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
-            inset1, inset2 = create_output_images(Rover, self.stats)
+            # The vision image depends on the segmentation alone: encode it
+            # once per distinct frame.
+            if len(last) == 4:
+                last = self._last_frame = last + (encode_jpeg_b64(Rover.vision_image),)
+            inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last[4])
             return "data", data_payload(Rover.throttle, Rover.brake, Rover.steer, inset1, inset2)
         except Exception:  # a bug must not stall the simulator
             self.bad_frames += 1

@@ -452,22 +452,25 @@ def map_view(Rover: RoverState, stats: MapStats | None = None) -> np.ndarray:
     lines = (f"Time: {Rover.total_time or 0.0:.1f} s", f"Mapped: {stats.mapped}%",
              f"Fidelity: {stats.fidelity}%", "Rocks",
              f"  Located: {stats.located}", f"  Collected: {Rover.samples_collected}")
-    for i, text in enumerate(lines):
+    for i, text in enumerate(lines):  # uint8 image: works with OpenCV 4 and 5
         cv2.putText(view, text, (0, 10 + 15 * i), cv2.FONT_HERSHEY_COMPLEX, 0.4,
                     (255, 255, 255), 1)
     return view
 
 
-def create_output_images(Rover: RoverState, stats: MapStats | None = None) -> tuple[str, str]:
+def create_output_images(Rover: RoverState, stats: MapStats | None = None,
+                         vision_b64: str | None = None) -> tuple[str, str]:
     """The two inset images the simulator shows: (map view, vision image).
 
     Both are base64 JPEG strings; as a side effect ``Rover.samples_located``
-    is updated (starter semantics).
+    is updated (starter semantics). ``vision_b64`` may pass the encoded
+    vision image when the caller knows it is unchanged.
     """
     if stats is None:
         stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
     Rover.samples_located = stats.located
-    return encode_jpeg_b64(map_view(Rover, stats)), encode_jpeg_b64(Rover.vision_image)
+    return (encode_jpeg_b64(map_view(Rover, stats)),
+            vision_b64 or encode_jpeg_b64(Rover.vision_image))
 
 
 # --------------------------------------------------------------------------- #

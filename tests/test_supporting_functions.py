@@ -592,3 +592,4 @@ def test_read_real_test_dataset():
         (99.66999, 85.58897, 0.0002364085, 56.82555, 2.093137e-07))
     assert frames[-1].roll == pytest.approx(359.9515)
     assert all(fr.image_path.parent == folder.resolve() / "IMG" for fr in frames)
+
