@@ -54,6 +54,19 @@ def _recording_writer(folder: str | Path, separator: str) -> Any:
     return RecordingWriter(folder, separator=separator)
 
 
+def _write_recording_extras(folder: Path, sim: Any) -> None:
+    """Beside the Udacity files, what ``replay.py`` needs to score the run:
+    ``map_bw.png`` (the world's ground truth) and ``samples.json`` (the
+    samples' [x, y] positions at the start)."""
+    import json
+
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(folder / "map_bw.png"), sim.world.map_bw())
+    (folder / "samples.json").write_text(json.dumps([[s.x, s.y] for s in sim.samples]) + "\n")
+
+
 class SimClient:
     """The simulator as a Socket.IO client of an autopilot server (lock-step, as fast as it answers).
 
@@ -166,6 +179,8 @@ class SimClient:
         self._reset_counters()
         sim = self.sim
         writer = _recording_writer(record_dir, sim.separator) if record_dir else None
+        if record_dir:
+            _write_recording_extras(Path(record_dir), sim)
         start_stamp = _dt.datetime.now()
         start_xy = (sim.dynamics.x, sim.dynamics.y)
         wall0 = time.monotonic()
