@@ -194,6 +194,8 @@ class SimClient:
         next_ping = time.monotonic() + self.ping_interval
         grace_start: float | None = None
 
+        if writer is not None:  # frame 0 too: the autopilot sees it (twice)
+            self._record(writer, start_stamp)
         # 'open' #1: websocket OnOpen
         self._send_telemetry(1)
         pending += 1

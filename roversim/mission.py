@@ -124,7 +124,7 @@ def run_mission(args: argparse.Namespace) -> dict:
 
     report_file = Path(tempfile.mkstemp(prefix="roversim-report-", suffix=".json")[1])
     cmd = sim_command(port, args, report_file)
-    log.info("simulator: %s", " ".join(cmd))
+    log.debug("simulator: %s", " ".join(cmd))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
     proc = green_subprocess.Popen(cmd, stdout=green_subprocess.PIPE, env=env, cwd=os.getcwd())
@@ -244,6 +244,8 @@ def run_mission_from_args(args: argparse.Namespace) -> int:
         if path is not None and not Path(path).is_file():
             log.error("%s: no such file: %s", what, path)
             return 2
+    if not args.verbose:  # the progress bar and the report say it all
+        logging.getLogger("rover_drive").setLevel(logging.WARNING)
     try:
         report = run_mission(args)
     except (OSError, RuntimeError, ValueError) as exc:
