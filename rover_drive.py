@@ -371,7 +371,7 @@ class RoverServer:
         log.info("simulator connected from %s (connection %d)", environ.get("REMOTE_ADDR", "?"),
                  self.connections)
         # As the starter: one zero command starts a request/response chain.
-        self.sio.emit("data", data_payload(0, 0, 0), to=sid)
+        self.sio.emit("data", data_payload(0, 0, 0), room=sid)
         if self.snapshots and self.snapshot_every and self._snapshot_task is None:
             self._snapshot_task = self.sio.start_background_task(self._snapshot_loop)
 
@@ -395,7 +395,7 @@ class RoverServer:
             self.rovers += 1
             autopilot.name = "rover" if self.rovers == 1 else f"rover{self.rovers}"
         event, payload = autopilot.step(data)
-        self.sio.emit(event, payload, to=sid)
+        self.sio.emit(event, payload, room=sid)
         if self.recorder is not None and event == "data" and autopilot.rover.img is not None:
             self._record(autopilot, data)
         if self.on_step is not None:

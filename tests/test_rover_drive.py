@@ -4,6 +4,10 @@ The protocol tests run the server in its own process and talk to it with a
 raw websocket client that behaves like the Unity simulator's: it connects to
 ``/socket.io/?EIO=4&transport=websocket``, never sends a Socket.IO CONNECT,
 sends every value as a string and sends one telemetry per reply.
+
+``ROVER_TEST_PYTHON`` names the interpreter that runs the server under test
+(default: this one), e.g. a virtualenv with the fallback stack
+python-socketio 4.6.1 + python-engineio 3.13.2.
 """
 from __future__ import annotations
 
@@ -182,7 +186,7 @@ class ServerProcess:
         self.log_path = cwd / "server.log"
         self._log = open(self.log_path, "w")
         self.proc = subprocess.Popen(
-            [sys.executable, str(REPO / "rover_drive.py"), "--host", "127.0.0.1",
+            [os.environ.get("ROVER_TEST_PYTHON", sys.executable), str(REPO / "rover_drive.py"), "--host", "127.0.0.1",
              "--port", str(self.port), "--ground-truth", str(ground_truth), *args],
             cwd=cwd, stdout=self._log, stderr=subprocess.STDOUT)
         self.url = f"ws://127.0.0.1:{self.port}/socket.io/?EIO=4&transport=websocket"
@@ -304,8 +308,8 @@ def test_recording_and_snapshots(tmp_path, ground_truth_png, frames_b64):
             client.send_event("telemetry", telemetry(frames_b64[i % 10], x=100 + 0.1 * i))
             client.next_event()
         deadline = time.monotonic() + 10
-        while not (snaps / "map.png").exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
+        while not (snaps / "stats.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)  # stats.json is written last
         assert (snaps / "map.png").exists(), "periodic snapshot missing"
         # Stop the server while the client is still connected: final snapshot.
         (snaps / "worldmap.npy").unlink()
