@@ -251,33 +251,27 @@ class RoverDynamics:
         fp = self._footprint
         return np.c_[x + c * fp[:, 0] - s * fp[:, 1], y + s * fp[:, 0] + c * fp[:, 1]]
 
+    def _blocked(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        """Footprint sample points for a pose and which of them are in blocked space."""
+        pts = self.footprint_points(x, y, yaw)
+        blocked = np.zeros(len(pts), dtype=bool)
+        if self.nav is not None:
+            h, w = self.nav.shape
+            col = np.floor(pts[:, 0]).astype(int)
+            row = np.floor(pts[:, 1]).astype(int)
+            inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+            blocked |= ~inside
+            blocked[inside] |= ~self.nav[row[inside], col[inside]]
+        for ox, oy, orad in self.obstacles:
+            blocked |= (pts[:, 0] - ox) ** 2 + (pts[:, 1] - oy) ** 2 < orad * orad
+        return pts, blocked
+
     def overlap(self, x: float, y: float, yaw: float) -> int:
         """Number of footprint sample points inside blocked space for a pose."""
-        pts = self.footprint_points(x, y, yaw)
-        blocked = np.zeros(len(pts), dtype=bool)
-        if self.nav is not None:
-            h, w = self.nav.shape
-            col = np.floor(pts[:, 0]).astype(int)
-            row = np.floor(pts[:, 1]).astype(int)
-            inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-            blocked |= ~inside
-            blocked[inside] |= ~self.nav[row[inside], col[inside]]
-        for ox, oy, orad in self.obstacles:
-            blocked |= (pts[:, 0] - ox) ** 2 + (pts[:, 1] - oy) ** 2 < orad * orad
-        return int(blocked.sum())
+        return int(self._blocked(x, y, yaw)[1].sum())
 
     def _blocked_centroid(self, x: float, y: float, yaw: float) -> tuple[float, float] | None:
-        pts = self.footprint_points(x, y, yaw)
-        blocked = np.zeros(len(pts), dtype=bool)
-        if self.nav is not None:
-            h, w = self.nav.shape
-            col = np.floor(pts[:, 0]).astype(int)
-            row = np.floor(pts[:, 1]).astype(int)
-            inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-            blocked |= ~inside
-            blocked[inside] |= ~self.nav[row[inside], col[inside]]
-        for ox, oy, orad in self.obstacles:
-            blocked |= (pts[:, 0] - ox) ** 2 + (pts[:, 1] - oy) ** 2 < orad * orad
+        pts, blocked = self._blocked(x, y, yaw)
         if not blocked.any():
             return None
         c = pts[blocked].mean(axis=0)
