@@ -152,6 +152,7 @@ class RoverDynamics:
     FOOTPRINT_HALF_WIDTH = 0.475  #: m (track 0.792 / 2 + half a wheel width)
     FOOTPRINT_SPACING = 0.2  #: m, max spacing of the collision sample points
     ROTATION_PUSH = 0.02  #: m, push away from a wall that lets a blocked rotation happen
+    MIN_SLIDE = 0.25  #: a blocked move slides along the wall if at least this part of it is tangential
 
     def __init__(
         self,
@@ -277,6 +278,28 @@ class RoverDynamics:
         c = pts[blocked].mean(axis=0)
         return float(c[0]), float(c[1])
 
+    def _slide(self, new_x: float, new_y: float, new_yaw: float,
+               old_ov: int) -> tuple[float, float, float] | None:
+        """Where a blocked move slides to along the grid walls, or None.
+
+        Tries the move's x-only and y-only parts (the wall-tangent part for the
+        axis-aligned cell walls). Returns (x, y, kept fraction of the speed):
+        the longer free part, if it keeps at least ``MIN_SLIDE`` of the move;
+        a head-on contact keeps nothing and stops the rover.
+        """
+        dx, dy = new_x - self.x, new_y - self.y
+        full = math.hypot(dx, dy)
+        if full < 1e-12:
+            return None
+        best = None
+        for cx, cy, part in ((new_x, self.y, abs(dx)), (self.x, new_y, abs(dy))):
+            if part / full >= self.MIN_SLIDE and (best is None or part > best[2]) \
+                    and self.overlap(cx, cy, new_yaw) <= old_ov:
+                best = (cx, cy, part)
+        if best is None:
+            return None
+        return best[0], best[1], best[2] / full
+
     def _fit_rotation(self, new_yaw: float, old_ov: int) -> tuple[float, float] | None:
         """Position at which the rotation to ``new_yaw`` is accepted, or None (deterministic)."""
         if self.overlap(self.x, self.y, new_yaw) <= old_ov:
@@ -360,20 +383,27 @@ class RoverDynamics:
         if moved and (self.nav is not None or self.obstacles):
             old_ov = self.overlap(self.x, self.y, self.yaw)
             if self.overlap(new_x, new_y, new_yaw) > old_ov:
-                # Blocked: the translation is not taken (v -> 0). The rotation alone is kept if
-                # it fits, or if it fits after a small push away from the touched cells
-                # (PhysX depenetration lets a rover scrape round while turning at a wall).
-                rot = self._fit_rotation(new_yaw, old_ov) if yaw_rate != 0.0 else None
-                if rot is not None:
-                    new_x, new_y = rot
-                else:
-                    new_x, new_y, new_yaw = self.x, self.y, self.yaw
-                    yaw_rate = 0.0
                 res.collisions += 1
                 if not self.in_contact:
                     res.collision_started = True
                 self.in_contact = True
-                v_trial = 0.0
+                slide = self._slide(new_x, new_y, new_yaw, old_ov)
+                if slide is not None:
+                    # Oblique contact: the body keeps the part of its motion along the
+                    # wall, as PhysX resolves a contact along its normal; the wheels keep
+                    # their speed (friction aside), so the rover works its way along.
+                    new_x, new_y, _ = slide
+                else:
+                    # Blocked: the translation is not taken (v -> 0). The rotation alone is
+                    # kept if it fits, or if it fits after a small push away from the touched
+                    # cells (PhysX depenetration lets a rover scrape round while turning).
+                    rot = self._fit_rotation(new_yaw, old_ov) if yaw_rate != 0.0 else None
+                    if rot is not None:
+                        new_x, new_y = rot
+                    else:
+                        new_x, new_y, new_yaw = self.x, self.y, self.yaw
+                        yaw_rate = 0.0
+                    v_trial = 0.0
             else:
                 self.in_contact = False
         res.distance += math.hypot(new_x - self.x, new_y - self.y)

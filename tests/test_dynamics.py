@@ -136,6 +136,23 @@ def test_collision_stops_at_wall_and_stays_stuck_while_throttling():
     assert d.overlap(d.x, d.y, d.yaw) == 0
 
 
+def test_oblique_contact_slides_along_the_wall():
+    # Heading 30 deg off the wall's tangent (yaw 60 from +x into a wall at x = 110):
+    # the rover stays against the wall and works its way along it (+y).
+    d = RoverDynamics(_wall_world(), 105.0, 100.0, 60.0)
+    drive(d, 0.5, 0.0, 0.0, 20.0)
+    assert d.in_contact
+    assert d.overlap(d.x, d.y, d.yaw) == 0
+    assert d.x > 108.5  # against the wall
+    assert d.y > 115.0  # slid along it
+    # Head-on (less than MIN_SLIDE of the motion along the wall) it stops dead.
+    head_on = RoverDynamics(_wall_world(), 105.0, 100.0, 10.0)
+    drive(head_on, 0.5, 0.0, 0.0, 20.0)
+    y = head_on.y
+    drive(head_on, 0.5, 0.0, 0.0, 5.0)
+    assert head_on.y == y and head_on.speed == 0.0
+
+
 def test_can_reverse_out_of_wall_contact():
     d = RoverDynamics(_wall_world(), 100.0, 100.0, 0.0)
     drive(d, 1.0, 0.0, 0.0, 10.0)
