@@ -320,33 +320,37 @@ class Renderer:
         self._build_tables(rng)
 
     # ------------------------------------------------------------ precompute
+    @classmethod
+    def floor(cls, world: World) -> tuple[np.ndarray, np.ndarray]:
+        """The terrain at FINE cells per metre: (floor mask, heights in m before crags).
+
+        The floor is ``world.fine_floor`` with this renderer's constants; wall heights are the
+        world's, bilinear, faded in (smoothstep) over FOOT_RAMP beyond the floor edge so the
+        wall rises from the floor instead of starting with a step ([cm] 3, frame 240); boulders
+        keep their height. The dynamics collide with the same terrain (``RoverSim``).
+        """
+        F = cls.FINE
+        s = world.SIZE * F
+        nav, d_floor = world.fine_floor(F, cls.OUTLINE_SMOOTH, cls.FLOOR_GROW, cls.SPAWN_CLEAR)
+        h = cv2.resize(world.height, (s, s), interpolation=cv2.INTER_LINEAR)
+        rocks = cv2.resize(world.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
+        ramp = np.clip((d_floor - cls.FLOOR_GROW) / cls.FOOT_RAMP, 0.0, 1.0)
+        ramp = np.where(rocks, 1.0, ramp * ramp * (3.0 - 2.0 * ramp))
+        return nav, np.where(nav, 0.0, h * ramp).astype(np.float32)
+
     def _build_fields(self, rng: np.random.Generator) -> None:
-        """Resample the world's 1 m height field at FINE cells per metre: rounded floor
-        outlines (blurred nav mask) grown by FLOOR_GROW (the real floor reaches up to 0.8 m
-        into black map cells: 13 % of the logged test_dataset poses are there) and around the
-        spawn points, bilinear heights faded in over FOOT_RAMP, slight crags; wall shading
-        (Lambert, fixed sun) and the sand fringe."""
+        """Resample the world's 1 m height field at FINE cells per metre (``floor``: rounded
+        floor outlines grown by FLOOR_GROW -- the real floor reaches up to 0.8 m into black map
+        cells: 13 % of the logged test_dataset poses are there -- and around the spawn points,
+        bilinear heights faded in over FOOT_RAMP), slight crags; wall shading (Lambert, fixed
+        sun) and the sand fringe."""
         F = self.FINE
         s = self.world.SIZE * F
         self._fw = s
-        nav = cv2.resize(self.world.nav.astype(np.float32), (s, s), interpolation=cv2.INTER_NEAREST)
-        nav = cv2.GaussianBlur(nav, (0, 0), self.OUTLINE_SMOOTH * F) > 0.5  # round the 1 m staircase
-        h = cv2.resize(self.world.height, (s, s), interpolation=cv2.INTER_LINEAR)
-        d_floor = cv2.distanceTransform((~nav).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / F
-        rocks = cv2.resize(self.world.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
-        nav |= (d_floor <= self.FLOOR_GROW) & ~rocks  # boulders keep their size
-        # samples stand on the floor (spawn points lie up to 2 px into black cells, [us] 4)
-        spots = np.zeros((s, s), np.uint8)
-        for sx, sy in self.world.spawn_points:
-            cv2.circle(spots, (int(sx * F), int(sy * F)), int(self.SPAWN_CLEAR * F), 1, -1)
-        nav |= spots > 0
+        nav, h = self.floor(self.world)  # the terrain the dynamics collide with
         crag = cv2.GaussianBlur(rng.standard_normal((s, s)).astype(np.float32), (0, 0), 0.75 * F)
         crag /= crag.std()
-        # gentle foot: heights fade in (smoothstep) over FOOT_RAMP beyond the visible floor edge,
-        # so the wall rises from the floor instead of starting with a step ([cm] 3, frame 240)
-        ramp = np.clip((d_floor - self.FLOOR_GROW) / self.FOOT_RAMP, 0.0, 1.0)
-        ramp = np.where(rocks, 1.0, ramp * ramp * (3.0 - 2.0 * ramp))
-        h = h * ramp * (1.0 + 0.03 * crag)
+        h = h * (1.0 + 0.03 * crag)
         h = np.where(nav, 0.0, np.maximum(h, 0.02)).astype(np.float32)
         self._fine_h = np.ascontiguousarray(h).ravel()
         # wall shading: Lambert on the smoothed height field, times soft albedo blotches

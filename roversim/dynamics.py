@@ -160,9 +160,12 @@ class RoverDynamics:
         x: float = 0.0,
         y: float = 0.0,
         yaw: float = 0.0,
+        cells_per_m: int = 1,
     ) -> None:
-        """``nav``: bool array [row=y, col=x], True = navigable (None = no walls at all)."""
+        """``nav``: bool array [row=y, col=x] of ``cells_per_m`` cells per metre, True =
+        floor the rover can drive on (None = no walls at all)."""
         self.nav = None if nav is None else np.asarray(nav, dtype=bool)
+        self.cells_per_m = cells_per_m
         self.obstacles: list[tuple[float, float, float]] = []  #: solid circles (x, y, radius) m
         self._footprint = self._make_footprint()
         self.reset(x, y, yaw)
@@ -258,8 +261,8 @@ class RoverDynamics:
         blocked = np.zeros(len(pts), dtype=bool)
         if self.nav is not None:
             h, w = self.nav.shape
-            col = np.floor(pts[:, 0]).astype(int)
-            row = np.floor(pts[:, 1]).astype(int)
+            col = np.floor(pts[:, 0] * self.cells_per_m).astype(int)
+            row = np.floor(pts[:, 1] * self.cells_per_m).astype(int)
             inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
             blocked |= ~inside
             blocked[inside] |= ~self.nav[row[inside], col[inside]]

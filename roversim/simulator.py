@@ -62,6 +62,7 @@ class RoverSim:
     FPS = 30  #: default rendered frames per second
     N_SAMPLES = 6  #: ObjectiveSpawner.spawnCount
     PICKUP_SECONDS = 10.0  #: s of game time, arm phases 1 + 1.5*4 + 3
+    CLIMBABLE_STEP = 0.1  #: m; the wheels (radius 0.149 m) roll over terrain lower than this
     NEAR_OFFSET = 0.843  #: m ahead of the rover origin (capsule base, rover-local z)
     NEAR_RADIUS = 0.5  #: m, capsule radius; + sample radius gives the horizontal reach
     SAMPLE_DIAMETER = (0.13, 0.20)  #: m, uniform
@@ -97,7 +98,13 @@ class RoverSim:
 
             renderer = Renderer(world, **(renderer_kwargs or {}))
         self.renderer = renderer or None
-        self.dynamics = RoverDynamics(world.nav)
+        # Collide with the terrain the camera shows (the floor rounded and reaching a little
+        # into black cells as in Unity; wall feet lower than a wheel can climb are floor too),
+        # not with the 1 m staircase of the ground truth.
+        from .camera import Renderer
+
+        floor, height = Renderer.floor(world)
+        self.dynamics = RoverDynamics(floor | (height <= self.CLIMBABLE_STEP), cells_per_m=Renderer.FINE)
         self.np_random = np.random.default_rng()
         self._image_cache: tuple[int, bytes] | None = None
         self.samples: list[Sample] = []

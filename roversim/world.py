@@ -19,6 +19,7 @@ canyons, like the real map); ``World.from_map_bw(path)`` loads any Udacity-forma
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import logging
@@ -107,6 +108,10 @@ class World:
     WALL_RISE: ClassVar[float] = 7.0  # m, distance scale of the rise towards the peak height
     WALL_SHAPE: ClassVar[float] = 2.0  # > 1: a gentle foot steepening upwards
     WALL_RIDGE_SLOPE: ClassVar[float] = 0.15  # m per m: keeps rising behind the walls (peaks, V gaps)
+    # m: no wall cell is lower (the renderer still fades walls in from the floor edge over its
+    # FOOT_RAMP). Without it, a thin wall between two canyons (every cell near the floor edge)
+    # was ~0.1 m high: the camera saw the next canyon over it while the rover could not pass.
+    WALL_MIN_HEIGHT: ClassVar[float] = 2.0
 
     nav: np.ndarray
     height: np.ndarray
@@ -139,6 +144,33 @@ class World:
         if not (0.0 <= x < self.SIZE and 0.0 <= y < self.SIZE):
             return False
         return bool(self.nav[int(y), int(x)])
+
+    @functools.lru_cache(maxsize=4)
+    def fine_floor(self, fine: int, smooth: float, grow: float, spawn_clear: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """The floor as the rover meets it, at ``fine`` cells per metre: (floor, d_floor).
+
+        The 1 m staircase of ``nav`` is rounded (Gaussian blur of ``smooth`` m), then grown by
+        ``grow`` m into black cells (the real floor reaches up to 0.8 m into them: 13 % of the
+        logged test_dataset poses are there; boulders keep their size), plus a disc of
+        ``spawn_clear`` m around every spawn point (samples lie up to 2 px into black cells).
+        ``d_floor`` is each cell's distance (m) from the rounded floor before growing. Both the
+        renderer (what the camera sees) and the dynamics (what the rover collides with) use it,
+        so the rover is stopped where it sees a wall. Cached; read-only arrays.
+        """
+        s = self.SIZE * fine
+        nav = cv2.resize(self.nav.astype(np.float32), (s, s), interpolation=cv2.INTER_NEAREST)
+        nav = cv2.GaussianBlur(nav, (0, 0), smooth * fine) > 0.5
+        d_floor = cv2.distanceTransform((~nav).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / fine
+        rocks = cv2.resize(self.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
+        nav |= (d_floor <= grow) & ~rocks
+        spots = np.zeros((s, s), np.uint8)
+        for sx, sy in self.spawn_points:
+            cv2.circle(spots, (int(sx * fine), int(sy * fine)), int(spawn_clear * fine), 1, -1)
+        nav |= spots > 0
+        nav.setflags(write=False)
+        d_floor.setflags(write=False)
+        return nav, d_floor
 
     def height_at(self, x: float, y: float) -> float:
         """Height (m) of the cell containing ``(x, y)``; the border cell's height outside the map."""
@@ -371,7 +403,7 @@ class World:
         rise = cls.WALL_RISE * np.exp(0.3 * _smooth_noise(rng, (s, s), 6.0))
         h = cap * (1.0 - np.exp(-((e / rise) ** cls.WALL_SHAPE))) + cls.WALL_RIDGE_SLOPE * e
         h *= 1.0 + 0.10 * _smooth_noise(rng, (s, s), 3.0)  # crags and notches
-        h = np.clip(h, 0.1, cls.WALL_CAP_RANGE[1])
+        h = np.clip(h, cls.WALL_MIN_HEIGHT, cls.WALL_CAP_RANGE[1])
         n, lab, _ = _components(boulders, 8)
         bh = rng.uniform(*cls.BOULDER_HEIGHT, n + 1)
         dome = np.sqrt(np.clip(_edt(boulders) / 1.5, 0.45, 1.0))  # rounded: lower at the rim

@@ -279,5 +279,5 @@ def test_record_dir_and_on_frame(world, tmp_path):
     assert rep["completed"] and [f for _, f in frames] == list(range(1, 10))
     lines = (tmp_path / "rec" / "robot_log.csv").read_text().splitlines()
     assert lines[0].startswith("Path;SteerAngle;Throttle;Brake;Speed")
-    assert len(lines) == 1 + 9
-    assert len(list((tmp_path / "rec" / "IMG").glob("robocam_*.jpg"))) == 9
+    assert len(lines) == 1 + 10  # frame 0 (what the autopilot sees first) + 9 steps
+    assert len(list((tmp_path / "rec" / "IMG").glob("robocam_*.jpg"))) == 10

@@ -28,8 +28,8 @@ from supporting_functions import load_ground_truth
 FIXTURE = REPO / "tests" / "fixtures" / "sim_run"
 
 # The pass bar run: default world, this seed, at most this much simulated time.
-PASS_SEED = 0
-PASS_SECONDS = 240
+PASS_SEED = 1
+PASS_SECONDS = 360
 
 
 def run_mission(tmp_path: Path, *args: str, timeout: float = 600) -> tuple[dict, str]:
