@@ -37,8 +37,13 @@ log = logging.getLogger("replay")
 
 
 def load_samples(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read sample positions: a JSON list of [x, y] in metres."""
-    points = np.asarray(json.loads(Path(path).read_text()), dtype=float).reshape(-1, 2)
+    """Read sample positions: a JSON list of [x, y] in metres (ValueError otherwise)."""
+    data = json.loads(Path(path).read_text())
+    if not isinstance(data, list) or not all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(v, (int, float)) for v in p)
+            for p in data):
+        raise ValueError(f"{path}: expected a JSON list of [x, y] pairs")
+    points = np.asarray(data, dtype=float).reshape(-1, 2)
     return points[:, 0], points[:, 1]
 
 
