@@ -78,7 +78,9 @@ class SimClient:
         stall_timeout: s of wall time without any message while waiting for answers
             before the run is stopped as stalled.
         ping_interval: s between the client's own Engine.IO pings (Unity: 25).
-        connect_grace: s to wait in frame 0 for connect-time events beyond the answers.
+        connect_grace: s to wait in frame 0 for connect-time events beyond the answers (the
+            starter server's connect-time ``data`` comes at once; the wait only keeps a slow
+            machine deterministic, and costs this much once with a server that sends none).
         connect_events: extra events expected at connect (Udacity starter: 1 ``data``).
     """
 
@@ -91,7 +93,7 @@ class SimClient:
         retry_interval: float = 0.5,
         stall_timeout: float = 10.0,
         ping_interval: float = 25.0,
-        connect_grace: float = 0.3,
+        connect_grace: float = 2.0,
         connect_events: int = 1,
     ) -> None:
         self.sim = sim
