@@ -196,6 +196,15 @@ def data_payload(throttle: float, brake: float, steer: float,
 # Per-connection autopilot
 # --------------------------------------------------------------------------- #
 @dataclasses.dataclass
+class _Frame:
+    """A distinct camera frame: (base64, rgb, jpeg), ``segment()`` of it, the vision inset."""
+
+    decoded: tuple[str, np.ndarray, bytes]
+    segmentation: tuple
+    vision_b64: str | None = None
+
+
+@dataclasses.dataclass
 class Autopilot:
     """One rover's autopilot: its state plus bookkeeping for logs and snapshots."""
 
@@ -205,10 +214,10 @@ class Autopilot:
     bad_frames: int = 0
     pickups_sent: int = 0
     stats: MapStats | None = None
-    # The last frame's image as (base64, rgb, jpeg, segmentation): the
-    # simulator sends each rendered frame on every chain (3 with Unity), and
-    # decoding + segmenting the same image again gives the same result.
-    _last_frame: tuple | None = None
+    # The simulator sends each rendered frame on every chain (3 with Unity):
+    # decoding, segmenting and encoding the same image again would give the
+    # same result, so the last distinct frame's are kept.
+    _last_frame: "_Frame | None" = None
     _fps_frames: int = 0
     _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
 
@@ -230,7 +239,7 @@ class Autopilot:
         self.frames += 1
         last = self._last_frame
         try:
-            telemetry = parse_telemetry(data, decoded=last[:3] if last else None)
+            telemetry = parse_telemetry(data, decoded=last.decoded if last else None)
         except TelemetryError as exc:
             self.bad_frames += 1
             log.warning("%s: bad telemetry (frame %d), answered with a safe command: %s",
@@ -239,10 +248,10 @@ class Autopilot:
             return self.safe_command()
         try:
             update_rover(Rover, telemetry, time.time() if now is None else now)
-            if last is None or telemetry.img is not last[1]:
-                last = self._last_frame = (data["image"], telemetry.img, telemetry.jpeg,
-                                           segment(telemetry.img))
-            perception_step(Rover, segmentation=last[3])
+            if last is None or telemetry.img is not last.decoded[1]:
+                last = self._last_frame = _Frame((data["image"], telemetry.img, telemetry.jpeg),
+                                                 segment(telemetry.img))
+            perception_step(Rover, segmentation=last.segmentation)
             decision_step(Rover)
             pickup = Rover.send_pickup and telemetry.near_sample and not telemetry.picking_up
             Rover.send_pickup = False
@@ -251,11 +260,9 @@ class Autopilot:
                 log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
                 return "pickup", {}
             self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
-            # The vision image depends on the segmentation alone: encode it
-            # once per distinct frame.
-            if len(last) == 4:
-                last = self._last_frame = last + (encode_jpeg_b64(Rover.vision_image),)
-            inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last[4])
+            if last.vision_b64 is None:  # the vision image depends on the segmentation alone
+                last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
+            inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last.vision_b64)
             return "data", data_payload(Rover.throttle, Rover.brake, Rover.steer, inset1, inset2)
         except Exception:  # a bug must not stall the simulator
             self.bad_frames += 1

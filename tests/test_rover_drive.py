@@ -345,3 +345,26 @@ def test_fast_websocket_unmasking_matches_eventlet():
                 assert original(data, mask, length=n, offset=offset) == expected
     rover_drive.speed_up_eventlet_websocket()
     assert ew.RFC6455WebSocket._apply_mask(b"\x01\x02", (1, 2, 3, 4)) == b"\x00\x00"
+
+
+def test_repeated_frames_are_segmented_once_with_the_same_result(autopilot, monkeypatch):
+    from perception import perception_step
+    from supporting_functions import RoverState, parse_telemetry, update_rover
+
+    calls = []
+    real_segment = rover_drive.segment
+    monkeypatch.setattr(rover_drive, "segment", lambda img: calls.append(1) or real_segment(img))
+    frames = [telemetry(jpeg_b64(corridor_frame(shift)), x=100 + shift) for shift in (0, 0, 0, 9)]
+    answers = [autopilot.step(t, now=1.0) for t in frames]
+    assert len(calls) == 2  # one per distinct image
+    # The same frames through the plain pipeline give the same map and commands.
+    plain = RoverState(ground_truth=autopilot.rover.ground_truth)
+    from decision import decision_step
+    for t, (event, payload) in zip(frames, answers):
+        update_rover(plain, parse_telemetry(t), 1.0)
+        perception_step(plain)
+        decision_step(plain)
+        plain.send_pickup = False
+        assert payload["throttle"] == rover_drive.command_value(plain.throttle)
+        assert payload["steering_angle"] == rover_drive.command_value(plain.steer)
+    assert np.array_equal(plain.worldmap, autopilot.rover.worldmap)
