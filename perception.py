@@ -182,7 +182,6 @@ _ROW_X = np.ascontiguousarray(GRID_X[:, :1])  # (160, 1)
 _COL_Y = np.ascontiguousarray(GRID_Y[:1, :])  # (1, 320)
 
 
-@functools.lru_cache(maxsize=4)  # the simulator repeats each pose (several chains)
 def world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
     """``pix_to_world`` of every top-down pixel: (x cells, y cells), each (160, 320).
 
@@ -190,10 +189,16 @@ def world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, np.nd
     coordinates through ``pix_to_world``) and then picking each mask's pixels
     gives the same cells as ``rover_coords`` + ``pix_to_world`` per mask.
     """
-    x_world, y_world = pix_to_world(_ROW_X, _COL_Y, xpos, ypos, yaw, WORLD_SIZE, SCALE)
-    x_world.setflags(write=False)
-    y_world.setflags(write=False)
-    return x_world, y_world
+    return pix_to_world(_ROW_X, _COL_Y, xpos, ypos, yaw, WORLD_SIZE, SCALE)
+
+
+@functools.lru_cache(maxsize=4)  # the simulator repeats each pose (several chains)
+def world_cell_index(xpos: float, ypos: float, yaw: float) -> np.ndarray:
+    """Flat world-map index (``y * 200 + x``) of every top-down pixel, (160, 320), read-only."""
+    x_world, y_world = world_cells(xpos, ypos, yaw)
+    cells = y_world * WORLD_SIZE + x_world
+    cells.setflags(write=False)
+    return cells
 
 
 def update_worldmap(worldmap: np.ndarray, nav_xy, obstacle_xy, rock_xy) -> None:
@@ -253,8 +258,7 @@ def perception_step(Rover: RoverState, segmentation: tuple | None = None) -> Rov
     vision[:, :, 2] = nav * 255
 
     nav_px, obstacle_px, rock_px = (m.view(bool) for m in (nav, obstacles, rock))
-    x_world, y_world = world_cells(Rover.pos[0], Rover.pos[1], Rover.yaw)
-    cells = y_world * WORLD_SIZE + x_world  # flat world-map index of every pixel
+    cells = world_cell_index(Rover.pos[0], Rover.pos[1], Rover.yaw)
     update_worldmap_cells(Rover.worldmap, cells[nav_px], cells[obstacle_px], cells[rock_px])
 
     # Polar coordinates of the navigable pixels (to_polar_coords of
