@@ -41,7 +41,7 @@ import numpy as np
 from decision import decision_step
 from perception import perception_step, segment
 from supporting_functions import (DEFAULT_GROUND_TRUTH, MapStats, RecordingWriter, RoverState,
-                                  TelemetryError, create_output_images, encode_jpeg_b64,
+                                  Telemetry, TelemetryError, create_output_images, encode_jpeg_b64,
                                   load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)
@@ -196,7 +196,7 @@ def data_payload(throttle: float, brake: float, steer: float,
 # Per-connection autopilot
 # --------------------------------------------------------------------------- #
 @dataclasses.dataclass
-class _Frame:
+class Frame:
     """A distinct camera frame: (base64, rgb, jpeg), ``segment()`` of it, the vision inset."""
 
     decoded: tuple[str, np.ndarray, bytes]
@@ -217,7 +217,9 @@ class Autopilot:
     # The simulator sends each rendered frame on every chain (3 with Unity):
     # decoding, segmenting and encoding the same image again would give the
     # same result, so the last distinct frame's are kept.
-    _last_frame: "_Frame | None" = None
+    last_frame: "Frame | None" = None
+    # The telemetry just answered, or None if it was rejected (safe command).
+    telemetry: "Telemetry | None" = None
     _fps_frames: int = 0
     _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
 
@@ -237,7 +239,8 @@ class Autopilot:
         """
         Rover = self.rover
         self.frames += 1
-        last = self._last_frame
+        self.telemetry = None
+        last = self.last_frame
         try:
             telemetry = parse_telemetry(data, decoded=last.decoded if last else None)
         except TelemetryError as exc:
@@ -249,7 +252,7 @@ class Autopilot:
         try:
             update_rover(Rover, telemetry, time.time() if now is None else now)
             if last is None or telemetry.img is not last.decoded[1]:
-                last = self._last_frame = _Frame((data["image"], telemetry.img, telemetry.jpeg),
+                last = self.last_frame = Frame((data["image"], telemetry.img, telemetry.jpeg),
                                                  segment(telemetry.img))
             perception_step(Rover, segmentation=last.segmentation)
             decision_step(Rover)
@@ -257,12 +260,14 @@ class Autopilot:
             Rover.send_pickup = False
             if pickup:
                 self.pickups_sent += 1
+                self.telemetry = telemetry
                 log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
                 return "pickup", {}
             self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
             if last.vision_b64 is None:  # the vision image depends on the segmentation alone
                 last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
             inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last.vision_b64)
+            self.telemetry = telemetry
             return "data", data_payload(Rover.throttle, Rover.brake, Rover.steer, inset1, inset2)
         except Exception:  # a bug must not stall the simulator
             self.bad_frames += 1
@@ -403,8 +408,8 @@ class RoverServer:
             autopilot.name = "rover" if self.rovers == 1 else f"rover{self.rovers}"
         event, payload = autopilot.step(data)
         self.sio.emit(event, payload, room=sid)
-        if self.recorder is not None and event == "data" and autopilot.rover.img is not None:
-            self._record(autopilot, data)
+        if self.recorder is not None and event == "data" and autopilot.telemetry is not None:
+            self._record(autopilot)
         if self.on_step is not None:
             try:
                 self.on_step(autopilot, data, event)
@@ -412,12 +417,11 @@ class RoverServer:
                 log.exception("on_step observer failed")
 
     # Recording and snapshots ---------------------------------------------- #
-    def _record(self, autopilot: Autopilot, data: dict) -> None:
-        import base64
-
+    def _record(self, autopilot: Autopilot) -> None:
+        """Save the frame just answered: its JPEG as received and the rover's state."""
         Rover = autopilot.rover
         try:
-            self.recorder.write(base64.b64decode(data["image"]), Rover.steer, Rover.throttle,
+            self.recorder.write(autopilot.telemetry.jpeg, Rover.steer, Rover.throttle,
                                 Rover.brake, Rover.vel, Rover.pos[0], Rover.pos[1],
                                 Rover.pitch, Rover.yaw, Rover.roll)
         except OSError as exc:

@@ -57,26 +57,26 @@ def sim_command(port: int, args: argparse.Namespace, report_path: Path) -> list[
 
 
 class VideoHook:
-    """Writes one video frame per simulated frame (the 3 telemetry chains of a
-    frame carry the same image; repeats are skipped)."""
+    """Writes one video frame per simulated frame: the 3 telemetry chains of a
+    frame carry the same image, which the autopilot keeps as one ``last_frame``."""
 
     def __init__(self, path: Path, fps: float):
         from supporting_functions import VideoWriter
 
         self.writer = VideoWriter(path, fps)
-        self._last_image: str | None = None
+        self._last_frame = None
 
     def __call__(self, autopilot, data: Any, event: str) -> None:
-        from perception import perspect_transform
         from supporting_functions import compose_video_frame, map_view
 
-        image = data.get("image") if isinstance(data, dict) else None
-        rover = autopilot.rover
-        if not image or image == self._last_image or rover.img is None:
+        frame = autopilot.last_frame
+        if autopilot.telemetry is None or frame is self._last_frame:
             return
-        self._last_image = image
-        self.writer.write(compose_video_frame(rover.img, perspect_transform(rover.img),
-                                              rover.vision_image, map_view(rover)))
+        self._last_frame = frame
+        rover = autopilot.rover
+        warped = frame.segmentation[0]
+        self.writer.write(compose_video_frame(rover.img, warped, rover.vision_image,
+                                              map_view(rover)))
 
     def close(self) -> None:
         self.writer.close()

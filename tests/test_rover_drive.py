@@ -307,6 +307,9 @@ def test_recording_and_snapshots(tmp_path, ground_truth_png, frames_b64):
         for i in range(20):
             client.send_event("telemetry", telemetry(frames_b64[i % 10], x=100 + 0.1 * i))
             client.next_event()
+            if i == 10:  # a rejected frame is answered but not recorded
+                client.send_event("telemetry", {"speed": "nan"})
+                assert client.next_event()[1]["throttle"] == "0"
         deadline = time.monotonic() + 10
         while not (snaps / "stats.json").exists() and time.monotonic() < deadline:
             time.sleep(0.05)  # stats.json is written last
@@ -318,7 +321,8 @@ def test_recording_and_snapshots(tmp_path, ground_truth_png, frames_b64):
     worldmap = np.load(snaps / "worldmap.npy")
     assert worldmap.shape == (200, 200, 3) and worldmap[:, :, 2].max() == 255
     stats = json.loads((snaps / "stats.json").read_text())
-    assert stats["frames"] == 20
+    assert stats["frames"] == 21 and stats["bad_frames"] == 1
+    assert "Traceback" not in server.log()
     assert cv2.imread(str(snaps / "map.png")).shape == (200, 200, 3)
     assert not [p for p in snaps.iterdir() if p.name.startswith(".")], "temp files left"
     frames = read_recording(record)
