@@ -156,3 +156,11 @@ def test_flat_world() -> None:
     w = World.flat()
     assert w.is_navigable(100, 100) and not w.is_navigable(2, 100)
     assert w.height[0, 0] > 10
+
+
+def test_committed_ground_truth_is_the_default_world():
+    """calibration_images/map_bw.png scores the default world (rover_drive.py,
+    the mission): it must be what tools/make_calibration_images.py writes."""
+    committed = cv2.imread(str(Path(__file__).resolve().parents[1] / "calibration_images" / "map_bw.png"),
+                           cv2.IMREAD_GRAYSCALE)
+    assert np.array_equal(committed, World.default().map_bw())
