@@ -478,8 +478,6 @@ class RoverServer:
         import eventlet
         import eventlet.wsgi
 
-        self._stop_requested = False
-
         def request_stop(signum, frame):
             log.info("signal %d received, stopping", signum)
             self._stop_requested = True
