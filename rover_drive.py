@@ -254,8 +254,7 @@ class Autopilot:
             if last is None or telemetry.img is not last.decoded[1]:
                 last = self.last_frame = Frame((data["image"], telemetry.img, telemetry.jpeg),
                                                  segment(telemetry.img))
-            perception_step(Rover, segmentation=last.segmentation)
-            decision_step(Rover)
+            self.drive(telemetry, last)
             pickup = Rover.send_pickup and telemetry.near_sample and not telemetry.picking_up
             Rover.send_pickup = False
             if pickup:
@@ -283,6 +282,22 @@ class Autopilot:
                           Rover.throttle, Rover.brake, Rover.steer,
                           0 if Rover.nav_angles is None else len(Rover.nav_angles))
             self._log_rate()
+
+    def drive(self, telemetry: Telemetry, frame: Frame) -> None:
+        """Perception and decision for one accepted telemetry, already copied into ``rover``.
+
+        The report's pipeline: ``perception_step`` (with the frame's cached segmentation)
+        then ``decision_step``. Another autopilot overrides this; it sets ``rover.throttle``,
+        ``brake``, ``steer`` and ``send_pickup``, and keeps ``rover.worldmap`` in the
+        starter's format so that scoring and the map inset work unchanged.
+        """
+        perception_step(self.rover, segmentation=frame.segmentation)
+        decision_step(self.rover)
+
+    @property
+    def completed(self) -> bool:
+        """Whether the autopilot considers its mission done (the report's never is)."""
+        return False
 
     def _log_rate(self) -> None:
         elapsed = time.monotonic() - self._fps_t0
@@ -340,6 +355,24 @@ def save_snapshot(autopilot: Autopilot, directory: Path, prefix: str = "") -> Pa
     return png_path
 
 
+#: ``--autopilot`` choices: name -> "module:class" of an ``Autopilot`` (sub)class.
+AUTOPILOTS = {"report": "rover_drive:Autopilot", "explorer": "explorer.autopilot:ExplorerAutopilot"}
+DEFAULT_AUTOPILOT = "report"
+
+
+def autopilot_class(name: str = DEFAULT_AUTOPILOT) -> type[Autopilot]:
+    """The ``Autopilot`` class registered as ``name`` (ValueError for an unknown name)."""
+    import importlib
+
+    try:
+        module, cls = AUTOPILOTS[name].split(":")
+    except KeyError:
+        raise ValueError(f"unknown autopilot {name!r}; choose from {', '.join(AUTOPILOTS)}") from None
+    if module == "rover_drive":  # this file, also when it runs as __main__
+        return globals()[cls]
+    return getattr(importlib.import_module(module), cls)
+
+
 # --------------------------------------------------------------------------- #
 # The server
 # --------------------------------------------------------------------------- #
@@ -350,10 +383,12 @@ class RoverServer:
     """
 
     def __init__(self, ground_truth: np.ndarray, image_folder: Path | None = None,
-                 snapshots: Path | None = None, snapshot_every: float | None = None):
+                 snapshots: Path | None = None, snapshot_every: float | None = None,
+                 autopilot: str = DEFAULT_AUTOPILOT):
         from flask import Flask
         import socketio
 
+        self.autopilot_cls = autopilot_class(autopilot)
         self.ground_truth = ground_truth
         self.snapshots = snapshots
         self.snapshot_every = snapshot_every
@@ -379,7 +414,8 @@ class RoverServer:
     # Handlers ------------------------------------------------------------- #
     def on_connect(self, sid, environ, auth=None):
         self.connections += 1
-        self.autopilots[sid] = Autopilot.create(self.ground_truth, name=f"connection {self.connections}")
+        self.autopilots[sid] = self.autopilot_cls.create(self.ground_truth,
+                                                         name=f"connection {self.connections}")
         log.info("simulator connected from %s (connection %d)", environ.get("REMOTE_ADDR", "?"),
                  self.connections)
         # As the starter: one zero command starts a request/response chain.
@@ -402,7 +438,7 @@ class RoverServer:
     def on_telemetry(self, sid, data=None):
         autopilot = self.autopilots.get(sid)
         if autopilot is None:  # cannot happen with CompatServer; be safe anyway
-            autopilot = self.autopilots[sid] = Autopilot.create(self.ground_truth)
+            autopilot = self.autopilots[sid] = self.autopilot_cls.create(self.ground_truth)
         if autopilot.frames == 0:  # rovers are named in the order they start driving
             self.rovers += 1
             autopilot.name = "rover" if self.rovers == 1 else f"rover{self.rovers}"
@@ -523,6 +559,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--snapshot-every", type=float, default=None, metavar="SECONDS",
                         help="period of the snapshots in wall-clock seconds (default: only "
                              "on disconnect and shutdown)")
+    parser.add_argument("--autopilot", choices=sorted(AUTOPILOTS), default=DEFAULT_AUTOPILOT,
+                        help="which autopilot drives: 'report' (default), the report's "
+                             "faithful perception and decision; 'explorer', mapping with an "
+                             "evidence grid, frontier planning, sample collection and return "
+                             "home")
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="log every frame (mode, pose, commands) and the protocol")
     sim = parser.add_argument_group(
@@ -579,7 +620,8 @@ def main(argv: list[str] | None = None) -> int:
         log.error("%s", exc)
         return 2
     server = RoverServer(ground_truth, image_folder=args.image_folder,
-                         snapshots=args.snapshots, snapshot_every=args.snapshot_every)
+                         snapshots=args.snapshots, snapshot_every=args.snapshot_every,
+                         autopilot=args.autopilot)
     try:
         sock = server.listen(args.host, args.port)
     except OSError as exc:

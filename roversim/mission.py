@@ -114,7 +114,8 @@ def run_mission(args: argparse.Namespace) -> dict:
     output = Path(args.snapshots or DEFAULT_OUTPUT)
     output.mkdir(parents=True, exist_ok=True)
     truth = world_ground_truth(args.world)
-    server = RoverServer(truth, snapshots=output, snapshot_every=args.snapshot_every)
+    server = RoverServer(truth, snapshots=output, snapshot_every=args.snapshot_every,
+                         autopilot=args.autopilot)
     video = VideoHook(args.video, args.fps) if args.video else None
     if video is not None:
         server.on_step = video
@@ -218,6 +219,7 @@ def run_mission(args: argparse.Namespace) -> dict:
         "collisions": sim_report.get("collisions"),
         "frozen_forever": bool(sim_report.get("frozen_forever", False)),
         "final_mode": summary["mode"],
+        "autopilot": args.autopilot,
         "world": str(args.world or "default"),
         "seed": args.seed,
         "fps": args.fps,
