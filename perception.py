@@ -57,6 +57,8 @@ OBSTACLE_THRESH = (135, 135, 135)  # RGB not above this: obstacle candidate
 ROCK_HSV_LOWER = np.array([0, 100, 110])  # OpenCV HSV (H 0..180, S/V 0..255)
 ROCK_HSV_UPPER = np.array([70, 255, 255])
 ROCK_TRIGGER_PIXELS = 20  # more rock pixels than this: go rocking
+# Both thresholds are the same for R, G and B (segment() uses a per-byte threshold then).
+_GREY_THRESH = len(set(NAV_THRESH)) == 1 and len(set(OBSTACLE_THRESH)) == 1
 
 
 @functools.lru_cache(maxsize=8)
@@ -98,31 +100,127 @@ def color_thresh(img: np.ndarray, rgb_thresh: tuple[int, int, int] = (160, 160, 
 def rock_thresh(warped: np.ndarray) -> np.ndarray:
     """1 where the warped RGB image is gold in HSV (report section 2.2.3), else 0."""
     hsv = cv2.cvtColor(warped, cv2.COLOR_RGB2HSV)
-    return (cv2.inRange(hsv, ROCK_HSV_LOWER, ROCK_HSV_UPPER) > 0).astype(np.uint8)
+    mask = cv2.inRange(hsv, ROCK_HSV_LOWER, ROCK_HSV_UPPER)  # 255 inside the range, else 0
+    mask &= 1
+    return mask
 
 
-def segment(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+class Segmentation(tuple):
+    """``segment()``'s result: the tuple (warped, navigable, obstacles, rock), all read-only.
+
+    It also keeps what ``perception_step`` derives from the masks alone (the vision image,
+    the polar view, the world cells for the last pose), so that a repeated frame -- the
+    simulator sends each one on 3 chains -- reuses them instead of recomputing them. The
+    arrays are read-only so that these stay valid.
+    """
+
+    def __new__(cls, warped: np.ndarray, nav: np.ndarray, obstacles: np.ndarray,
+                rock: np.ndarray) -> "Segmentation":
+        for a in (warped, nav, obstacles, rock):
+            a.setflags(write=False)
+        return super().__new__(cls, (warped, nav, obstacles, rock))
+
+    @functools.cached_property
+    def vision_image(self) -> np.ndarray:
+        """Obstacles red, rock green, navigable blue: (160, 320, 3) uint8 0/255, read-only."""
+        _, nav, obstacles, rock = self
+        vision = cv2.merge((obstacles, rock, nav))
+        vision *= 255
+        vision.setflags(write=False)
+        return vision
+
+    @functools.cached_property
+    def nav_polar(self) -> tuple[np.ndarray, np.ndarray]:
+        """(distances px, angles rad) of the navigable pixels, row-major order, read-only."""
+        return _polar_of(self[1])
+
+    @functools.cached_property
+    def rock_polar(self) -> tuple[np.ndarray, np.ndarray]:
+        """(distances px, angles rad) of the rock pixels, row-major order, read-only."""
+        return _polar_of(self[3])
+
+    @functools.cached_property
+    def rock_pixels(self) -> int:
+        return int(np.count_nonzero(self[3]))
+
+    @functools.cached_property
+    def _support_codes(self) -> np.ndarray:
+        """Per pixel of ``SUPPORT``: 1 navigable | 2 obstacle | 4 rock (uint8)."""
+        _, nav, obstacles, rock = self
+        code = obstacles << 1
+        code |= nav
+        code |= rock << 2
+        return code.ravel()[_SUPPORT_FLAT]
+
+    def world_cells(self, xpos: float, ypos: float, yaw: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The unique flat world cells (``y * 200 + x``) of the (navigable, obstacle, rock)
+        pixels at this pose (m, m, degrees): the cells ``rover_coords`` + ``pix_to_world``
+        give for each mask, as a set. The last pose's answer is kept."""
+        pose = (xpos, ypos, yaw)
+        cached = self.__dict__.get("_cells")
+        if cached is not None and cached[0] == pose:
+            return cached[1]
+        keys, x0, y0, width = _support_keys(*pose)
+        # One scatter for the three masks: key = 8 * cell within the pose's window + code.
+        seen = np.zeros(8 * width * width, dtype=bool)
+        seen[keys + self._support_codes] = True
+        found = np.flatnonzero(seen)
+        local, code = found >> 3, found & 7
+        cell = (local // width + y0) * WORLD_SIZE + (local % width + x0)
+        result = tuple(_dedupe_sorted(cell[(code & bit) != 0]) for bit in (1, 2, 4))
+        self.__dict__["_cells"] = (pose, result)
+        return result
+
+
+# The low three bytes of an RGBA pixel read as one uint32, whatever the byte order.
+_RGB_BYTES = np.frombuffer(b"\xff\xff\xff\x00", np.uint32)[0]
+
+
+def _all_above(rgba: np.ndarray, thresh: int) -> np.ndarray:
+    """0/1 uint8 (H, W): R, G and B of the RGBA uint8 image are all > ``thresh``.
+
+    ``color_thresh`` of the RGB part, with one per-byte threshold and one uint32 test
+    per pixel instead of a 3-channel ``inRange`` (which OpenCV does not vectorise).
+    """
+    over = cv2.threshold(rgba, thresh, 255, cv2.THRESH_BINARY)[1]  # per byte: 255 if > thresh
+    pixels = over.view(np.uint32)[:, :, 0]
+    return ((pixels & _RGB_BYTES) == _RGB_BYTES).view(np.uint8)
+
+
+def segment(img: np.ndarray) -> Segmentation:
     """Report Listing 4: (warped, navigable, obstacles, rock) of a camera frame.
 
     ``img`` is the RGB camera frame; the masks are uint8 0/1 in the top-down
-    frame.
+    frame. The result is a read-only ``Segmentation`` (a 4-tuple).
+
+    Listing 4 step by step: navigable = warped > 165; rock = HSV threshold of the
+    warped frame; obstacles_temp = NOT (warped > 135); the blind-spot cone = NOT
+    warp(NOT (img > 165)) -- 1 outside the camera's view and on navigable terrain --
+    taken AND obstacles_temp; obstacles = clip(obstacles_temp - cone - rock, 0, 1). With
+    0/1 masks that is obstacles_temp AND warp(NOT (img > 165)) AND NOT rock (the warp of
+    a 0/1 image is 0/1: the bilinear weights sum to one), which is how it is computed.
+    The frame and NOT (img > 165) are warped together as one RGBA image: OpenCV warps
+    4 channels faster than 3 + 1, and each channel comes out as if warped alone
+    (the same sampling and weights per channel; tests/test_perception.py checks it).
     """
-    warped = perspect_transform(img)
-    nav = color_thresh(warped, NAV_THRESH)
+    rgba = cv2.cvtColor(img, cv2.COLOR_RGB2RGBA)
+    rgba[:, :, 3] = _all_above(rgba, NAV_THRESH[0]) ^ 1 if _GREY_THRESH else \
+        color_thresh(img, NAV_THRESH) ^ 1
+    warped_rgba = perspect_transform(rgba)
+    warped = cv2.cvtColor(warped_rgba, cv2.COLOR_RGBA2RGB)
+    in_view = cv2.extractChannel(warped_rgba, 3)  # warp(NOT (img > 165)), 0/1
+    if _GREY_THRESH:
+        nav = _all_above(warped_rgba, NAV_THRESH[0])
+        bright = _all_above(warped_rgba, OBSTACLE_THRESH[0])  # NOT obstacles_temp
+    else:
+        nav = color_thresh(warped, NAV_THRESH)
+        bright = color_thresh(warped, OBSTACLE_THRESH)
     rock = rock_thresh(warped)
-    obstacles_temp = color_thresh(warped, OBSTACLE_THRESH)
-    obstacles_temp ^= 1
-    # The blind-spot cone: 1 outside the camera's view (and on navigable
-    # terrain), derived from the unwarped navigable threshold.
-    obstacles_thresh = color_thresh(img, NAV_THRESH)
-    obstacles_thresh ^= 1
-    cone = perspect_transform(obstacles_thresh)
-    cone ^= 1
-    cone &= obstacles_temp  # np.logical_and(obstacles_temp, cone), as 0/1
-    # obstacles = clip(obstacles_temp - cone - rock, 0, 1): with 0/1 masks and
-    # cone inside obstacles_temp that is obstacles_temp AND NOT cone AND NOT rock.
-    obstacles = obstacles_temp & (cone ^ 1) & (rock ^ 1)
-    return warped, nav, obstacles, rock
+    bright |= rock
+    bright ^= 1
+    obstacles = np.bitwise_and(in_view, bright, out=in_view)
+    return Segmentation(warped, nav, obstacles, rock)
 
 
 def rover_coords(binary_img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -201,6 +299,82 @@ def world_cell_index(xpos: float, ypos: float, yaw: float) -> np.ndarray:
     return cells
 
 
+# Where a segmentation mask can be nonzero: the top-down pixels the warp draws any
+# camera data into (bilinear interpolation is monotone, so a pixel that stays 0 when an
+# all-255 frame is warped -- with the 3-channel and with the 1-channel kernel -- is 0 in
+# every warp, hence in every mask). About 63 % of the frame; world cells are computed
+# for these pixels only.
+SUPPORT = (perspect_transform(np.full((IMAGE_HEIGHT, IMAGE_WIDTH, 3), 255, np.uint8)).max(axis=2) > 0) \
+    | (perspect_transform(np.full((IMAGE_HEIGHT, IMAGE_WIDTH), 255, np.uint8)) > 0)
+SUPPORT.setflags(write=False)
+_SUPPORT_FLAT = SUPPORT.ravel()
+_SUPPORT_X = GRID_X[SUPPORT]  # rover-frame x, y (px) of the support pixels, row-major
+_SUPPORT_Y = GRID_Y[SUPPORT]
+
+
+def _polar_of(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``to_polar_coords(*rover_coords(mask))``, from the precomputed grid; read-only."""
+    px = mask.view(bool) if mask.dtype == np.uint8 else mask.astype(bool)
+    dists, angles = GRID_DISTS[px], GRID_ANGLES[px]
+    dists.setflags(write=False)
+    angles.setflags(write=False)
+    return dists, angles
+
+
+@functools.lru_cache(maxsize=4)  # the simulator repeats each pose (several chains)
+def _support_keys(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, int, int, int]:
+    """``pix_to_world`` of the ``SUPPORT`` pixels as keys into a small window of the map.
+
+    Returns (keys, x0, y0, width): the pixel's cell is (x0 + k // 8 % width,
+    y0 + k // 8 // width) for key k; the window is the cells' bounding box, width^2 cells.
+    """
+    x_world, y_world = _support_world_cells(xpos, ypos, yaw)
+    x0, y0 = int(x_world.min()), int(y_world.min())
+    width = max(int(x_world.max()) - x0, int(y_world.max()) - y0) + 1
+    # key = ((y - y0) * width + (x - x0)) * 8, in place
+    keys = y_world
+    keys *= 8 * width
+    x_world <<= 3
+    keys += x_world
+    keys -= 8 * (y0 * width + x0)
+    keys.setflags(write=False)
+    return keys, x0, y0, width
+
+
+def _support_world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """``pix_to_world(_SUPPORT_X, _SUPPORT_Y, xpos, ypos, yaw, WORLD_SIZE, SCALE)``.
+
+    The same floating-point operations on the same operands, in the same order (so the
+    same cells), done in place: the x and y world cells (int64) of the support pixels.
+    """
+    yaw_rad = yaw * np.pi / 180  # rotate_pix
+    cos, sin = np.cos(yaw_rad), np.sin(yaw_rad)
+    cells = []
+    for a, b, sign in ((cos, sin, -1), (sin, cos, 1)):
+        rot = _SUPPORT_X * a  # x' = x cos - y sin, y' = x sin + y cos
+        term = _SUPPORT_Y * b
+        if sign < 0:
+            rot -= term
+        else:
+            rot += term
+        rot /= SCALE  # translate_pix
+        rot += xpos if sign < 0 else ypos
+        cell = rot.astype(np.int_)  # pix_to_world: truncate, then clip to the map
+        np.clip(cell, 0, WORLD_SIZE - 1, out=cell)
+        cells.append(cell)
+    return cells[0], cells[1]
+
+
+def _dedupe_sorted(cells: np.ndarray) -> np.ndarray:
+    """Drop repeats from a sorted 1-D array."""
+    if cells.size < 2:
+        return cells
+    keep = np.empty(cells.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(cells[1:], cells[:-1], out=keep[1:])
+    return cells[keep]
+
+
 def update_worldmap(worldmap: np.ndarray, nav_xy, obstacle_xy, rock_xy) -> None:
     """Report Listing 10, in place. Each argument is (x_world, y_world) cells.
 
@@ -222,14 +396,20 @@ def update_worldmap_cells(worldmap: np.ndarray, nav: np.ndarray, obstacle: np.nd
     Each list is reduced to its unique cells first, which is what keeps this
     cheap: a frame has ~20000 obstacle pixels but a few hundred obstacle cells.
     """
-    cells = worldmap.reshape(-1, 3)
+    size = worldmap.shape[0] * worldmap.shape[1]
 
     def unique(flat: np.ndarray) -> np.ndarray:
-        seen = np.zeros(cells.shape[0], dtype=bool)
+        seen = np.zeros(size, dtype=bool)
         seen[flat] = True
         return np.flatnonzero(seen)
 
-    nav, obstacle, rock = unique(nav), unique(obstacle), unique(rock)
+    _update_unique_cells(worldmap, unique(nav), unique(obstacle), unique(rock))
+
+
+def _update_unique_cells(worldmap: np.ndarray, nav: np.ndarray, obstacle: np.ndarray,
+                         rock: np.ndarray) -> None:
+    """``update_worldmap_cells`` for lists that hold each cell at most once."""
+    cells = worldmap.reshape(-1, 3)
     cells[obstacle, 0] += 2
     cells[nav, 0] = 0
     cells[rock, 1] = 255
@@ -248,27 +428,37 @@ def perception_step(Rover: RoverState, segmentation: tuple | None = None) -> Rov
 
     ``segmentation`` may pass ``segment(Rover.img)`` when the caller already
     has it (the server reuses it for repeated identical frames); it is not
-    modified.
+    modified. With ``segment()``'s own ``Segmentation`` the per-frame results it
+    keeps are reused and ``nav_dists``/``nav_angles``/``rock_*`` are read-only
+    arrays shared by the telemetries of that frame.
     """
-    img = Rover.img
-    warped, nav, obstacles, rock = segmentation if segmentation is not None else segment(img)
-    vision = Rover.vision_image
-    vision[:, :, 0] = obstacles * 255
-    vision[:, :, 1] = rock * 255
-    vision[:, :, 2] = nav * 255
+    if segmentation is None:
+        segmentation = segment(Rover.img)
+    if isinstance(segmentation, Segmentation):  # segment()'s own: reuse what it keeps
+        np.copyto(Rover.vision_image, segmentation.vision_image)
+        _update_unique_cells(Rover.worldmap, *segmentation.world_cells(
+            Rover.pos[0], Rover.pos[1], Rover.yaw))
+        Rover.nav_dists, Rover.nav_angles = segmentation.nav_polar
+        rock_pixels, rock_polar = segmentation.rock_pixels, lambda: segmentation.rock_polar
+    else:  # any (warped, nav, obstacles, rock) tuple of 0/1 masks
+        warped, nav, obstacles, rock = segmentation
+        vision = Rover.vision_image
+        vision[:, :, 0] = obstacles * 255
+        vision[:, :, 1] = rock * 255
+        vision[:, :, 2] = nav * 255
+        nav_px, obstacle_px, rock_px = (m.view(bool) for m in (nav, obstacles, rock))
+        cells = world_cell_index(Rover.pos[0], Rover.pos[1], Rover.yaw)
+        update_worldmap_cells(Rover.worldmap, cells[nav_px], cells[obstacle_px], cells[rock_px])
+        # Polar coordinates of the navigable pixels (to_polar_coords of
+        # rover_coords(nav), precomputed per pixel).
+        Rover.nav_dists, Rover.nav_angles = GRID_DISTS[nav_px], GRID_ANGLES[nav_px]
+        rock_pixels = np.count_nonzero(rock_px)
+        rock_polar = lambda: (GRID_DISTS[rock_px], GRID_ANGLES[rock_px])  # noqa: E731
 
-    nav_px, obstacle_px, rock_px = (m.view(bool) for m in (nav, obstacles, rock))
-    cells = world_cell_index(Rover.pos[0], Rover.pos[1], Rover.yaw)
-    update_worldmap_cells(Rover.worldmap, cells[nav_px], cells[obstacle_px], cells[rock_px])
-
-    # Polar coordinates of the navigable pixels (to_polar_coords of
-    # rover_coords(nav), precomputed per pixel).
-    Rover.nav_dists, Rover.nav_angles = GRID_DISTS[nav_px], GRID_ANGLES[nav_px]
-
-    if np.count_nonzero(rock_px) > ROCK_TRIGGER_PIXELS and Rover.mode != "stuck":
+    if rock_pixels > ROCK_TRIGGER_PIXELS and Rover.mode != "stuck":
         Rover.mode = "rocking"
         Rover.rock_spot_count = 0
-        Rover.rock_dists, Rover.rock_angles = GRID_DISTS[rock_px], GRID_ANGLES[rock_px]
+        Rover.rock_dists, Rover.rock_angles = rock_polar()
     elif Rover.mode == "rocking":
         # The rock is out of sight: keep rocking, count towards giving up.
         Rover.rock_spot_count += 1

@@ -2,22 +2,33 @@
 
 Run on purpose (not a test): ``python benchmarks/bench_server.py``.
 
-1. Work per telemetry, in process: parse + JPEG decode, perception, decision,
-   scoring and both inset JPEGs -- everything ``Autopilot.step`` does for one
-   ``telemetry`` event -- over the frames of a recording (the real Udacity
-   ``test_dataset`` when ``../shared/udacity`` is there, else frames rendered
-   by the headless simulator). Prints the median and p95 per stage.
-2. Round trip over loopback: ``rover_drive.py`` in its own process, a client
-   that behaves like the Unity simulator (raw websocket, no CONNECT) sends a
-   telemetry and waits for the reply, one at a time. Prints median and p95.
+1. Work per telemetry, in process: everything ``Autopilot.step`` does for one ``telemetry``
+   event (parse, JPEG decode, perception, decision, scoring and both inset JPEGs) over the
+   frames of a recording (the real Udacity ``test_dataset`` when ``../shared/udacity`` is
+   there, else frames rendered by the headless simulator). Each frame is fed ``--chains``
+   times in a row (3, as the simulator's three chains deliver it): the first telemetry of a
+   frame is a *distinct* one, the others *repeated*. Prints the median and p95 of the whole
+   step and of each stage, for both kinds. The split is measured by wrapping the functions
+   ``Autopilot.step`` calls (see ``STAGES``) in a second pass; the totals come from a pass
+   without the wrappers.
+2. Round trip over loopback: ``rover_drive.py`` in its own process and a client that behaves
+   like the Unity simulator (raw websocket, no CONNECT, one telemetry in flight). The
+   client's websocket frames are built and masked before the clock starts (Unity masks in
+   native code), so the figure is the server's path plus the loopback. Prints median and p95
+   for distinct telemetries (every message a new frame) and for each frame sent 3 times.
+   ``--profile-server out.prof`` runs that server under cProfile.
 
-Targets (issue #2): median work <= 2 ms, median round trip <= 4 ms.
+Targets (issue #6): median work <= 1.0 ms per distinct and <= 0.25 ms per repeated
+telemetry, median round trip <= 1.6 ms.
 """
 from __future__ import annotations
 
 import argparse
 import base64
+import contextlib
 import json
+import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -30,12 +41,22 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-import decision  # noqa: E402
-import perception  # noqa: E402
+import rover_drive  # noqa: E402
 import supporting_functions as sf  # noqa: E402
 from rover_drive import Autopilot  # noqa: E402
 
 UDACITY = REPO.parent / "shared" / "udacity"
+
+#: stage -> the functions (module, name) whose time is that stage's. ``parse`` is
+#: ``parse_telemetry`` without the JPEG decoding inside it.
+STAGES = {
+    "decode": [(sf, "decode_image")],
+    "parse": [(rover_drive, "parse_telemetry")],
+    "perception": [(rover_drive, "segment"), (rover_drive, "perception_step")],
+    "decision": [(rover_drive, "decision_step")],
+    "scoring": [(rover_drive, "map_statistics")],
+    "insets": [(rover_drive, "create_output_images"), (rover_drive, "encode_jpeg_b64")],
+}
 
 
 def telemetry_frames(limit: int) -> tuple[list[dict], np.ndarray, str]:
@@ -72,48 +93,92 @@ def pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q))
 
 
-def bench_work(frames: list[dict], truth: np.ndarray, repeats: int) -> dict:
-    stages = {k: [] for k in ("parse+decode", "perception", "decision", "scoring",
-                              "insets", "total (Autopilot.step)")}
-    rover = sf.RoverState(ground_truth=truth)
-    for _ in range(repeats):
-        for data in frames:
-            t0 = time.perf_counter()
-            tel = sf.parse_telemetry(data)
-            sf.update_rover(rover, tel, time.time())
-            t1 = time.perf_counter()
-            perception.perception_step(rover)
-            t2 = time.perf_counter()
-            decision.decision_step(rover)
-            t3 = time.perf_counter()
-            stats = sf.map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
-            t4 = time.perf_counter()
-            sf.create_output_images(rover, stats)
-            t5 = time.perf_counter()
-            for key, a, b in zip(stages, (t0, t1, t2, t3, t4), (t1, t2, t3, t4, t5)):
-                stages[key].append((b - a) * 1e3)
-    autopilot = Autopilot.create(truth)
-    for _ in range(repeats):
-        for data in frames:
-            t0 = time.perf_counter()
-            autopilot.step(data)
-            stages["total (Autopilot.step)"].append((time.perf_counter() - t0) * 1e3)
-    return {k: {"median_ms": round(statistics.median(v), 3), "p95_ms": round(pct(v, 95), 3)}
-            for k, v in stages.items()}
+def summary(values: list[float]) -> dict:
+    return {"median_ms": round(statistics.median(values), 3), "p95_ms": round(pct(values, 95), 3)}
 
 
-def bench_round_trip(frames: list[dict], truth_png: Path, count: int) -> dict:
+@contextlib.contextmanager
+def stage_clock(spent: dict[str, float]):
+    """Wrap the ``STAGES`` functions so that each call adds its time (ms) to ``spent``."""
+    originals = []
+    active: list[str] = []  # stages currently running: nested time is counted once
+
+    def wrap(stage, func):
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            active.append(stage)
+            try:
+                return func(*args, **kwargs)
+            finally:
+                active.pop()
+                dt = (time.perf_counter() - t0) * 1e3
+                spent[stage] += dt
+                if active:  # e.g. decode_image inside parse_telemetry
+                    spent[active[-1]] -= dt
+        return timed
+
+    for stage, funcs in STAGES.items():
+        for module, name in funcs:
+            func = getattr(module, name)
+            originals.append((module, name, func))
+            setattr(module, name, wrap(stage, func))
+    try:
+        yield
+    finally:
+        for module, name, func in originals:
+            setattr(module, name, func)
+
+
+def bench_work(frames: list[dict], truth: np.ndarray, chains: int, passes: int) -> dict:
+    """{"distinct"|"repeated": {"total": ..., stage: ...}} medians/p95 in ms."""
+    kinds = ("distinct", "repeated") if chains > 1 else ("distinct",)
+    totals = {k: [] for k in kinds}
+    for _ in range(passes):
+        autopilot = Autopilot.create(truth)
+        for f, data in enumerate(frames):
+            for c in range(chains):
+                t0 = time.perf_counter()
+                autopilot.step(data, now=f / 30.0)
+                totals[kinds[min(c, 1)]].append((time.perf_counter() - t0) * 1e3)
+    split = {k: {s: [] for s in STAGES} for k in kinds}
+    spent = dict.fromkeys(STAGES, 0.0)
+    with stage_clock(spent):
+        for _ in range(passes):
+            autopilot = Autopilot.create(truth)
+            for f, data in enumerate(frames):
+                for c in range(chains):
+                    for s in spent:
+                        spent[s] = 0.0
+                    autopilot.step(data, now=f / 30.0)
+                    for s, v in spent.items():
+                        split[kinds[min(c, 1)]][s].append(v)
+    return {k: {"total (Autopilot.step)": summary(totals[k]),
+                **{s: summary(v) for s, v in split[k].items()}} for k in kinds}
+
+
+def _start_server(port: int, truth_png: Path, log, profile: Path | None) -> subprocess.Popen:
+    cmd = [sys.executable]
+    if profile is not None:
+        cmd += ["-m", "cProfile", "-o", str(profile)]
+    cmd += [str(REPO / "rover_drive.py"), "--host", "127.0.0.1", "--port", str(port),
+            "--ground-truth", str(truth_png)]
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+
+
+def bench_round_trip(frames: list[dict], truth_png: Path, count: int,
+                     profile: Path | None = None) -> dict:
+    """Round trips (ms), one telemetry in flight: distinct frames, then each frame 3 times."""
     import websocket
+    from websocket import ABNF
 
     sys.path.insert(0, str(REPO / "tests"))
     from conftest import free_port
 
     port = free_port()
+    results = {}
     with tempfile.TemporaryDirectory() as tmp:
         log = open(Path(tmp) / "server.log", "w")
-        proc = subprocess.Popen([sys.executable, str(REPO / "rover_drive.py"), "--host",
-                                 "127.0.0.1", "--port", str(port), "--ground-truth",
-                                 str(truth_png)], stdout=log, stderr=subprocess.STDOUT)
+        proc = _start_server(port, truth_png, log, profile)
         try:
             url = f"ws://127.0.0.1:{port}/socket.io/?EIO=4&transport=websocket"
             deadline = time.monotonic() + 30
@@ -136,47 +201,64 @@ def bench_round_trip(frames: list[dict], truth_png: Path, count: int) -> dict:
                         ws.send("3")
 
             reply()  # the connect-time command
-            times = []
-            messages = ["42" + json.dumps(["telemetry", f]) for f in frames]
-            for i in range(count):
-                t0 = time.perf_counter()
-                ws.send(messages[i % len(messages)])
-                reply()
-                times.append((time.perf_counter() - t0) * 1e3)
+            # The wire bytes of each telemetry, masked as a client must, ready to send.
+            wire = [ABNF.create_frame("42" + json.dumps(["telemetry", f]), ABNF.OPCODE_TEXT)
+                    .format() for f in frames]
+            for name, sequence in (("distinct", [i % len(wire) for i in range(count)]),
+                                   ("each frame 3 times", [i // 3 % len(wire)
+                                                           for i in range(count)])):
+                times = []
+                for i in sequence:
+                    t0 = time.perf_counter()
+                    ws.sock.sendall(wire[i])
+                    reply()
+                    times.append((time.perf_counter() - t0) * 1e3)
+                warm = times[30:]
+                results[name] = {**summary(warm), "messages": len(warm)}
             ws.close()
         finally:
-            proc.terminate()
-            proc.wait(20)
+            proc.send_signal(signal.SIGTERM)  # serve() returns: cProfile writes its file
+            proc.wait(30)
             log.close()
-    warm = times[20:]
-    return {"median_ms": round(statistics.median(warm), 3), "p95_ms": round(pct(warm, 95), 3),
-            "messages": len(warm)}
+    return results
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=283,
                         help="frames of the recording to use (default: %(default)s)")
-    parser.add_argument("--repeats", type=int, default=3,
+    parser.add_argument("--chains", type=int, default=3,
+                        help="telemetries per frame, as the simulator's chains (default: %(default)s)")
+    parser.add_argument("--passes", type=int, default=2,
                         help="passes over the frames for the in-process timing (default: %(default)s)")
     parser.add_argument("--round-trips", type=int, default=600,
-                        help="telemetry/reply pairs over loopback (default: %(default)s)")
+                        help="telemetry/reply pairs over loopback, per kind (default: %(default)s)")
+    parser.add_argument("--no-round-trip", action="store_true", help="only the in-process work")
+    parser.add_argument("--profile-server", type=Path, default=None, metavar="PROF",
+                        help="run the round trip's server under cProfile, write its stats here")
     args = parser.parse_args()
     sf.tune_malloc()  # as rover_drive.main() does
     frames, truth, source = telemetry_frames(args.frames)
-    print(f"frames: {source}")
-    work = bench_work(frames, truth, args.repeats)
-    for stage, figures in work.items():
-        print(f"  {stage:24s} median {figures['median_ms']:.3f} ms   p95 {figures['p95_ms']:.3f} ms")
-    with tempfile.TemporaryDirectory() as tmp:
+    print(f"frames: {source}, each fed {args.chains} times")
+    work = bench_work(frames, truth, args.chains, args.passes)
+    for kind, stages in work.items():
+        print(f"work per {kind} telemetry")
+        for stage, figures in stages.items():
+            print(f"  {stage:24s} median {figures['median_ms']:.3f} ms   p95 {figures['p95_ms']:.3f} ms")
+    out = {"work": work}
+    if not args.no_round_trip:
         import cv2
 
-        truth_png = Path(tmp) / "map_bw.png"
-        cv2.imwrite(str(truth_png), truth[:, :, 1])
-        rtt = bench_round_trip(frames, truth_png, args.round_trips)
-    print(f"  round trip over loopback  median {rtt['median_ms']:.3f} ms   p95 {rtt['p95_ms']:.3f} ms"
-          f"   ({rtt['messages']} messages)")
-    print(json.dumps({"work": work, "round_trip": rtt}))
+        with tempfile.TemporaryDirectory() as tmp:
+            truth_png = Path(tmp) / "map_bw.png"
+            cv2.imwrite(str(truth_png), truth[:, :, 1])
+            rtt = bench_round_trip(frames, truth_png, args.round_trips, args.profile_server)
+        print("round trip over loopback (one telemetry in flight)")
+        for kind, figures in rtt.items():
+            print(f"  {kind:24s} median {figures['median_ms']:.3f} ms   p95 {figures['p95_ms']:.3f} ms"
+                  f"   ({figures['messages']} messages)")
+        out["round_trip"] = rtt
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

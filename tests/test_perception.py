@@ -576,3 +576,118 @@ def test_real_grid_image_square_lands_at_destination():
     inside = grey[146:152, 157:163].mean()
     assert col_profile[155] < inside - 30 and col_profile[165] < inside - 30
     assert row_profile[144] < inside - 15 and row_profile[154] < inside - 100
+
+
+# --------------------------------------------------------------------------- #
+# The fast paths compute exactly what the plain formulas compute
+# --------------------------------------------------------------------------- #
+def listing4_segment(img: np.ndarray):
+    """Listing 4 literally (the code before optimising): the reference for ``segment``."""
+    warped = perspect_transform(img)
+    nav = color_thresh(warped, perception.NAV_THRESH)
+    rock = rock_thresh(warped)
+    obstacles_temp = np.logical_not(color_thresh(warped, perception.OBSTACLE_THRESH)).astype(np.uint8)
+    obstacles_thresh = np.logical_not(color_thresh(img, perception.NAV_THRESH)).astype(np.uint8)
+    cone = np.logical_not(perspect_transform(obstacles_thresh)).astype(np.uint8)
+    cone = np.logical_and(obstacles_temp, cone).astype(np.uint8)
+    obstacles = np.clip(obstacles_temp.astype(int) - cone - rock, 0, 1).astype(np.uint8)
+    return warped, nav, obstacles, rock
+
+
+def sample_images() -> list[np.ndarray]:
+    rng = np.random.default_rng(7)
+    imgs = [synthetic_frame(), blank(SAND), blank(WALL), blank((255, 255, 255))]
+    imgs += [rng.integers(0, 256, (H, W, 3), np.uint8) for _ in range(20)]
+    # Smooth random scenes: large areas on both sides of every threshold.
+    for _ in range(20):
+        small = rng.integers(0, 256, (5, 10, 3), np.uint8)
+        imgs.append(cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR))
+    frames = udacity_dir() / "test_dataset" / "IMG"
+    if frames.is_dir():
+        for path in sorted(frames.iterdir())[::10]:
+            imgs.append(cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB))
+    return imgs
+
+
+def test_segment_equals_listing_4_literally():
+    for img in sample_images():
+        got, expected = segment(img), listing4_segment(img)
+        for a, b in zip(got, expected):
+            assert a.dtype == np.uint8 and a.shape == b.shape
+            np.testing.assert_array_equal(a, b)
+
+
+def test_rgba_warp_gives_each_channel_as_if_warped_alone():
+    rng = np.random.default_rng(3)
+    for img in sample_images()[:30]:
+        alpha = rng.integers(0, 2, (H, W), np.uint8)
+        warped = perspect_transform(np.dstack([img, alpha]))
+        np.testing.assert_array_equal(warped[:, :, :3], perspect_transform(img))
+        np.testing.assert_array_equal(warped[:, :, 3], perspect_transform(alpha))
+
+
+def test_masks_and_warp_are_zero_outside_the_support():
+    outside = ~perception.SUPPORT
+    assert 0.5 < perception.SUPPORT.mean() < 0.8
+    for img in sample_images():
+        warped, nav, obstacles, rock = segment(img)
+        assert not warped[outside].any()
+        assert not (nav[outside].any() or obstacles[outside].any() or rock[outside].any())
+
+
+def test_segmentation_is_a_read_only_tuple():
+    seg = segment(synthetic_frame())
+    assert isinstance(seg, tuple) and len(seg) == 4
+    for a in seg:
+        with pytest.raises(ValueError):
+            a[0, 0] = 1
+    with pytest.raises(ValueError):
+        seg.nav_polar[1][0] = 1.0
+
+
+POSES = [(100.0, 100.0, 0.0), (37.3, 150.8, 33.3), (5.0, 195.0, 271.9), (199.5, 0.5, 359.99),
+         (120.25, 80.75, 180.0), (-50.0, 300.0, 12.0), (1e6, -1e6, 90.0), (0.0, 0.0, 225.0)]
+
+
+def test_support_world_cells_equal_pix_to_world():
+    rng = np.random.default_rng(5)
+    poses = POSES + [tuple(rng.uniform([-10, -10, 0], [210, 210, 360])) for _ in range(300)]
+    for pose in poses:
+        got = perception._support_world_cells(*pose)
+        expected = pix_to_world(perception._SUPPORT_X, perception._SUPPORT_Y, *pose, WORLD_SIZE, 10)
+        np.testing.assert_array_equal(got[0], expected[0])
+        np.testing.assert_array_equal(got[1], expected[1])
+
+
+def unique_cells(mask: np.ndarray, pose) -> np.ndarray:
+    x, y = pix_to_world(*rover_coords(mask), *pose, WORLD_SIZE, 10)
+    return np.unique(y * WORLD_SIZE + x)
+
+
+def test_segmentation_world_cells_are_the_masks_unique_cells():
+    rng = np.random.default_rng(6)
+    for img in sample_images()[::3]:
+        seg = segment(img)
+        for pose in POSES[:5] + [tuple(rng.uniform([0, 0, 0], [200, 200, 360]))]:
+            got = seg.world_cells(*pose)
+            assert got is seg.world_cells(*pose)  # kept for the repeated telemetry
+            for cells_, mask in zip(got, seg[1:]):
+                np.testing.assert_array_equal(cells_, unique_cells(mask, pose))
+
+
+def test_perception_step_with_a_segmentation_equals_the_plain_tuple_path():
+    for img in sample_images()[::4]:
+        seg = segment(img)
+        for pose in POSES[:4]:
+            fast = RoverState(img=img, pos=pose[:2], yaw=pose[2])
+            plain = RoverState(img=img, pos=pose[:2], yaw=pose[2])
+            for _ in range(3):  # repeated telemetries: obstacle evidence grows the same way
+                perception_step(fast, segmentation=seg)
+                perception_step(plain, segmentation=tuple(seg))
+                np.testing.assert_array_equal(fast.worldmap, plain.worldmap)
+                np.testing.assert_array_equal(fast.vision_image, plain.vision_image)
+                np.testing.assert_array_equal(fast.nav_dists, plain.nav_dists)
+                np.testing.assert_array_equal(fast.nav_angles, plain.nav_angles)
+                assert fast.mode == plain.mode and fast.rock_spot_count == plain.rock_spot_count
+                np.testing.assert_array_equal(np.asarray(fast.rock_angles, float),
+                                              np.asarray(plain.rock_angles, float))
