@@ -40,8 +40,8 @@ import numpy as np
 
 from decision import decision_step
 from perception import perception_step, segment
-from supporting_functions import (DEFAULT_GROUND_TRUTH, MapStats, RecordingWriter, RoverState,
-                                  Telemetry, TelemetryError, create_output_images, encode_jpeg_b64,
+from supporting_functions import (DEFAULT_GROUND_TRUTH, JpegCache, MapStats, RecordingWriter,
+                                  RoverState, Telemetry, TelemetryError, create_output_images,
                                   load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)
@@ -134,9 +134,9 @@ try:
                 log.debug("client %s sent CONNECT for '/', already connected", eio_sid)
                 return None
             return super()._handle_connect(eio_sid, namespace, data)
+
 except ImportError:  # reported by check_socketio_versions() at startup
     CompatServer = None  # type: ignore[assignment,misc]
-
 
 def fast_apply_mask(data: bytes, mask, length: int | None = None, offset: int = 0) -> bytes:
     """RFC 6455 unmasking, as eventlet's ``RFC6455WebSocket._apply_mask``.
@@ -220,6 +220,13 @@ class Autopilot:
     last_frame: "Frame | None" = None
     # The telemetry just answered, or None if it was rejected (safe command).
     telemetry: "Telemetry | None" = None
+    # The last accepted telemetry's data (a copy) and its parse: parse_telemetry is a
+    # pure function of the data, so equal data (a repeated telemetry) reuses it.
+    _last_data: "dict | None" = dataclasses.field(default=None, repr=False)
+    _last_telemetry: "Telemetry | None" = dataclasses.field(default=None, repr=False)
+    # The inset JPEGs: an image equal to the last one encoded is not encoded again.
+    map_jpeg: JpegCache = dataclasses.field(default_factory=JpegCache, repr=False)
+    vision_jpeg: JpegCache = dataclasses.field(default_factory=JpegCache, repr=False)
     _fps_frames: int = 0
     _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
 
@@ -242,7 +249,11 @@ class Autopilot:
         self.telemetry = None
         last = self.last_frame
         try:
-            telemetry = parse_telemetry(data, decoded=last.decoded if last else None)
+            if self._last_data is not None and data == self._last_data:
+                telemetry = self._last_telemetry
+            else:
+                telemetry = parse_telemetry(data, decoded=last.decoded if last else None)
+                self._last_data, self._last_telemetry = dict(data), telemetry
         except TelemetryError as exc:
             self.bad_frames += 1
             log.warning("%s: bad telemetry (frame %d), answered with a safe command: %s",
@@ -264,8 +275,9 @@ class Autopilot:
                 return "pickup", {}
             self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
             if last.vision_b64 is None:  # the vision image depends on the segmentation alone
-                last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
-            inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last.vision_b64)
+                last.vision_b64 = self.vision_jpeg.encode(Rover.vision_image, copy=True)
+            inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last.vision_b64,
+                                                  map_jpeg=self.map_jpeg)
             self.telemetry = telemetry
             return "data", data_payload(Rover.throttle, Rover.brake, Rover.steer, inset1, inset2)
         except Exception:  # a bug must not stall the simulator

@@ -142,6 +142,9 @@ _GROUP_SPACES = dict.fromkeys(map(ord, " \u00a0\u202f\u2009'\u2019_"), None)
 _PLAIN_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 _COMMA_SCIENTIFIC = re.compile(r"[+-]?\d+,\d+[eE][+-]?\d+")
 _SEPARATED = re.compile(r"[+-]?\d[\d.,]*")
+# A plain number such as "0.2000", "-12.5" or "6": every branch of parse_float gives
+# float(text) for it, so it takes a shortcut (most telemetry values look like this).
+_SIMPLE_NUMBER = re.compile(r"[+-]?[0-9]+(?:\.[0-9]+)?")
 _NON_FINITE = {"nan": math.nan, "infinity": math.inf, "+infinity": math.inf,
                "-infinity": -math.inf, "inf": math.inf, "-inf": -math.inf,
                "\u221e": math.inf, "-\u221e": -math.inf, "+\u221e": math.inf}
@@ -160,6 +163,8 @@ def parse_float(text: str, decimals: int | None = None) -> float:
     """
     if not isinstance(text, str):
         raise ValueError(f"expected a string, got {type(text).__name__}")
+    if _SIMPLE_NUMBER.fullmatch(text):
+        return float(text)
     s = text.strip().translate(_GROUP_SPACES)
     if not s:
         raise ValueError("empty value")
@@ -232,6 +237,10 @@ class Telemetry:
     jpeg: bytes  # the image as received
 
 
+# OpenCV >= 4.10 decodes straight to RGB: the same pixels as decoding to BGR and swapping.
+_IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", None)
+
+
 def decode_image(b64: str) -> tuple[np.ndarray, bytes]:
     """Decode a base64 JPEG/PNG camera frame into an RGB uint8 array."""
     if not isinstance(b64, str) or not b64:
@@ -243,14 +252,14 @@ def decode_image(b64: str) -> tuple[np.ndarray, bytes]:
     if not raw:
         raise ValueError("image is empty after base64 decoding")
     try:
-        bgr = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+        img = cv2.imdecode(np.frombuffer(raw, np.uint8), _IMREAD_RGB or cv2.IMREAD_COLOR)
     except cv2.error:
-        bgr = None
-    if bgr is None:
+        img = None
+    if img is None:
         raise ValueError(f"image is not a JPEG/PNG ({len(raw)} bytes)")
-    if bgr.shape != IMAGE_SHAPE:
-        raise ValueError(f"image is {bgr.shape[1]}x{bgr.shape[0]}, expected 320x160")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), raw
+    if img.shape != IMAGE_SHAPE:
+        raise ValueError(f"image is {img.shape[1]}x{img.shape[0]}, expected 320x160")
+    return (img if _IMREAD_RGB else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)), raw
 
 
 def parse_telemetry(data: object, decoded: tuple[str, np.ndarray, bytes] | None = None) -> Telemetry:
@@ -391,6 +400,20 @@ class MapStats:
                 "rocks_located": self.located}
 
 
+def _channel(image: np.ndarray, index: int) -> np.ndarray:
+    """A contiguous copy of one channel of an (H, W, C) array (OpenCV's copy when it can)."""
+    if image.flags.c_contiguous and image.dtype in (np.uint8, np.float32, np.float64):
+        return cv2.extractChannel(image, index)
+    return np.ascontiguousarray(image[:, :, index])
+
+
+def _count_nonzero(a: np.ndarray) -> int:
+    """``np.count_nonzero`` (NaN counts, -0.0 does not), with OpenCV for 2-D arrays."""
+    if a.ndim == 2 and a.dtype in (np.uint8, np.float32, np.float64) and a.flags.c_contiguous:
+        return cv2.countNonZero(a)
+    return int(np.count_nonzero(a))
+
+
 def map_statistics(worldmap: np.ndarray, ground_truth: np.ndarray,
                    samples_pos: tuple[Sequence[float], Sequence[float]] | None) -> MapStats:
     """Score a world map as the Udacity starter does (rounded to 0.1 %).
@@ -398,19 +421,25 @@ def map_statistics(worldmap: np.ndarray, ground_truth: np.ndarray,
     A sample counts as located when any rock cell (green > 0) lies within
     3 m of its position (the positions the first telemetry reported).
     """
-    nav = worldmap[:, :, 2] > 0
-    truth = ground_truth[:, :, 1] > 0
+    nav = _channel(worldmap, 2) > 0
+    truth = _channel(ground_truth, 1) > 0
     good = np.count_nonzero(nav & truth)
     total = np.count_nonzero(nav)
     mapped = round(100.0 * int(good) / max(int(np.count_nonzero(truth)), 1), 1)
     fidelity = round(100.0 * int(good) / int(total), 1) if total else 0.0
-    located = []
-    rock_y, rock_x = np.nonzero(worldmap[:, :, 1] > 0)  # (a strided nonzero is slow)
+    located: tuple[bool, ...] = ()
     if samples_pos is not None:
-        for sx, sy in zip(*samples_pos):
-            located.append(bool(rock_x.size) and bool(
-                np.min((sx - rock_x) ** 2 + (sy - rock_y) ** 2) < 9.0))
-    return MapStats(mapped, fidelity, sum(located), tuple(located))
+        samples = list(zip(*samples_pos))
+        located = (False,) * len(samples)
+        rock = _channel(worldmap, 1) > 0
+        # np.nonzero of the 2-D mask, via the flat indices (much faster in NumPy 2).
+        rock_y, rock_x = np.divmod(np.flatnonzero(rock), rock.shape[1])
+        if samples and rock_x.size:
+            # Squared distance (m^2) from every sample to every rock cell.
+            sx, sy = (np.array([p[i] for p in samples], dtype=float)[:, None] for i in (0, 1))
+            d2 = (sx - rock_x) ** 2 + (sy - rock_y) ** 2
+            located = tuple(bool(v) for v in d2.min(axis=1) < 9.0)
+    return MapStats(mapped, fidelity, sum(located), located)
 
 
 def encode_jpeg_b64(rgb: np.ndarray, quality: int = 75) -> str:
@@ -419,7 +448,68 @@ def encode_jpeg_b64(rgb: np.ndarray, quality: int = 75) -> str:
                            [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise RuntimeError("JPEG encoding failed")
-    return base64.b64encode(buf.tobytes()).decode("ascii")
+    return base64.b64encode(buf).decode("ascii")
+
+
+class JpegCache:
+    """``encode_jpeg_b64`` that reuses the last JPEG for a byte-for-byte identical image.
+
+    JPEG encoding is deterministic, so an image equal to the one last encoded (same
+    shape, dtype and every byte) gets the same string back without encoding again.
+    ``encode`` keeps a reference to the image it encoded: pass one that nobody
+    modifies afterwards, or ``copy=True``.
+    """
+
+    def __init__(self, quality: int = 75):
+        self.quality = quality
+        self._image: np.ndarray | None = None
+        self._b64 = ""
+        self.encoded = 0  # images actually encoded
+        self.reused = 0
+
+    def encode(self, rgb: np.ndarray, copy: bool = False) -> str:
+        last = self._image
+        if last is not None and last.shape == rgb.shape and last.dtype == rgb.dtype and (
+                cv2.norm(last, rgb, cv2.NORM_INF) == 0):
+            self.reused += 1
+            return self._b64
+        self._b64 = encode_jpeg_b64(rgb, self.quality)
+        self._image = rgb.copy() if copy else rgb
+        self.encoded += 1
+        return self._b64
+
+
+def _scale_mean_to_255(channel: np.ndarray) -> None:
+    """Scale a map channel in place so that the mean of its nonzero cells is 255."""
+    count = _count_nonzero(channel)
+    if count:
+        channel *= 255.0 * count / channel.sum(dtype=np.float64)
+
+
+# The last navigable channel map_view() scaled, with its results: (raw, scaled, uint8). On a
+# repeated telemetry that channel is unchanged (only obstacle evidence grows), and equal
+# values give equal results. Only the obstacle channel is recomputed then.
+_last_navigable: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+
+def _scaled_navigable(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(scaled float channel, clipped uint8 channel) of the map's navigable channel, read-only.
+
+    Reuses the last result when ``raw`` holds the same values (NORM_INF of the
+    difference is 0: every value equal; a NaN anywhere never matches).
+    """
+    global _last_navigable
+    last = _last_navigable
+    if last is not None and last[0].shape == raw.shape and last[0].dtype == raw.dtype and (
+            cv2.norm(last[0], raw, cv2.NORM_INF) == 0):
+        return last[1], last[2]
+    scaled = raw.copy()
+    _scale_mean_to_255(scaled)
+    blue = np.clip(scaled, 0, 255).astype(np.uint8)
+    for a in (raw, scaled, blue):
+        a.setflags(write=False)
+    _last_navigable = (raw, scaled, blue)
+    return scaled, blue
 
 
 def map_view(Rover: RoverState, stats: MapStats | None = None) -> np.ndarray:
@@ -432,23 +522,19 @@ def map_view(Rover: RoverState, stats: MapStats | None = None) -> np.ndarray:
     worldmap = Rover.worldmap
     if stats is None:
         stats = map_statistics(worldmap, Rover.ground_truth, Rover.samples_pos)
-    navigable = np.ascontiguousarray(worldmap[:, :, 2])
-    obstacle = np.ascontiguousarray(worldmap[:, :, 0])
-    for channel in (obstacle, navigable):  # scale the mean of the nonzero cells to 255
-        count = np.count_nonzero(channel)
-        if count:
-            channel *= 255.0 * count / channel.sum(dtype=np.float64)
-    obstacle[navigable >= obstacle] = 0
-    plotmap = np.zeros((WORLD_SIZE, WORLD_SIZE, 3), dtype=np.uint8)
-    plotmap[:, :, 0] = np.clip(obstacle, 0, 255)
-    plotmap[:, :, 2] = np.clip(navigable, 0, 255)
+    navigable, blue = _scaled_navigable(_channel(worldmap, 2))
+    obstacle = _channel(worldmap, 0)
+    _scale_mean_to_255(obstacle)
+    np.putmask(obstacle, navigable >= obstacle, 0)  # obstacle[navigable >= obstacle] = 0
+    red = np.clip(obstacle, 0, 255, out=obstacle).astype(np.uint8)
+    plotmap = cv2.merge((red, np.zeros_like(red), blue))
     view = cv2.addWeighted(plotmap, 1.0, Rover.ground_truth, 0.5, 0)
     if Rover.samples_pos is not None:
         for (sx, sy), found in zip(zip(*Rover.samples_pos), stats.located_mask):
             if found:
                 x, y = int(sx), int(sy)
                 view[max(y - 2, 0):y + 2, max(x - 2, 0):x + 2] = 255
-    view = np.ascontiguousarray(np.flipud(view))
+    view = cv2.flip(view, 0)  # north up
     lines = (f"Time: {Rover.total_time or 0.0:.1f} s", f"Mapped: {stats.mapped}%",
              f"Fidelity: {stats.fidelity}%", "Rocks",
              f"  Located: {stats.located}", f"  Collected: {Rover.samples_collected}")
@@ -459,17 +545,20 @@ def map_view(Rover: RoverState, stats: MapStats | None = None) -> np.ndarray:
 
 
 def create_output_images(Rover: RoverState, stats: MapStats | None = None,
-                         vision_b64: str | None = None) -> tuple[str, str]:
+                         vision_b64: str | None = None,
+                         map_jpeg: JpegCache | None = None) -> tuple[str, str]:
     """The two inset images the simulator shows: (map view, vision image).
 
     Both are base64 JPEG strings; as a side effect ``Rover.samples_located``
     is updated (starter semantics). ``vision_b64`` may pass the encoded
-    vision image when the caller knows it is unchanged.
+    vision image when the caller knows it is unchanged; ``map_jpeg`` a
+    per-connection ``JpegCache`` for the map view.
     """
     if stats is None:
         stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
     Rover.samples_located = stats.located
-    return (encode_jpeg_b64(map_view(Rover, stats)),
+    view = map_view(Rover, stats)
+    return (map_jpeg.encode(view) if map_jpeg is not None else encode_jpeg_b64(view),
             vision_b64 or encode_jpeg_b64(Rover.vision_image))
 
 

@@ -47,15 +47,17 @@ from rover_drive import Autopilot  # noqa: E402
 
 UDACITY = REPO.parent / "shared" / "udacity"
 
-#: stage -> the functions (module, name) whose time is that stage's. ``parse`` is
-#: ``parse_telemetry`` without the JPEG decoding inside it.
+#: stage -> the functions (module or class, name) whose time is that stage's (those
+#: missing from the code under test are skipped). ``parse`` is ``parse_telemetry``
+#: without the JPEG decoding inside it.
 STAGES = {
     "decode": [(sf, "decode_image")],
     "parse": [(rover_drive, "parse_telemetry")],
     "perception": [(rover_drive, "segment"), (rover_drive, "perception_step")],
     "decision": [(rover_drive, "decision_step")],
     "scoring": [(rover_drive, "map_statistics")],
-    "insets": [(rover_drive, "create_output_images"), (rover_drive, "encode_jpeg_b64")],
+    "insets": [(rover_drive, "create_output_images"), (rover_drive, "encode_jpeg_b64"),
+               (sf, "encode_jpeg_b64"), (getattr(sf, "JpegCache", None), "encode")],
 }
 
 
@@ -119,7 +121,9 @@ def stage_clock(spent: dict[str, float]):
 
     for stage, funcs in STAGES.items():
         for module, name in funcs:
-            func = getattr(module, name)
+            func = getattr(module, name, None)
+            if func is None:  # not in this version of the code
+                continue
             originals.append((module, name, func))
             setattr(module, name, wrap(stage, func))
     try:

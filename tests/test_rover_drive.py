@@ -372,3 +372,24 @@ def test_repeated_frames_are_segmented_once_with_the_same_result(autopilot, monk
         assert payload["throttle"] == rover_drive.command_value(plain.throttle)
         assert payload["steering_angle"] == rover_drive.command_value(plain.steer)
     assert np.array_equal(plain.worldmap, autopilot.rover.worldmap)
+
+
+def test_repeated_telemetry_is_parsed_once_and_a_changed_one_again(autopilot, monkeypatch):
+    calls = []
+    real_parse = rover_drive.parse_telemetry
+    monkeypatch.setattr(rover_drive, "parse_telemetry",
+                        lambda data, decoded=None: calls.append(1) or real_parse(data, decoded))
+    image = jpeg_b64(corridor_frame())
+    first = telemetry(image, x=100.0)
+    answers = [autopilot.step(dict(first), now=1.0) for _ in range(3)]  # equal, not the same
+    assert len(calls) == 1
+    assert autopilot.frames == 3 and autopilot.telemetry is not None
+    assert answers[0][1]["throttle"] == answers[1][1]["throttle"]
+    moved = telemetry(image, x=101.0)
+    autopilot.step(moved, now=1.1)
+    assert len(calls) == 2 and autopilot.rover.pos == (101.0, 100.0)
+    autopilot.step({**moved, "yaw": "nan"}, now=1.2)  # bad: parsed, rejected, not remembered
+    assert len(calls) == 3 and autopilot.bad_frames == 1
+    autopilot.step(moved, now=1.3)  # equal to the last accepted one: its parse is reused
+    assert len(calls) == 3 and autopilot.bad_frames == 1 and autopilot.telemetry is not None
+

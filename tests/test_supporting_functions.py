@@ -593,3 +593,123 @@ def test_read_real_test_dataset():
     assert frames[-1].roll == pytest.approx(359.9515)
     assert all(fr.image_path.parent == folder.resolve() / "IMG" for fr in frames)
 
+
+
+# --------------------------------------------------------------------------- #
+# The fast paths give what the plain code gives
+# --------------------------------------------------------------------------- #
+def reference_map_statistics(worldmap, ground_truth, samples_pos):
+    """map_statistics as first written (the starter's scoring, one sample at a time)."""
+    nav = worldmap[:, :, 2] > 0
+    truth = ground_truth[:, :, 1] > 0
+    good = np.count_nonzero(nav & truth)
+    total = np.count_nonzero(nav)
+    mapped = round(100.0 * int(good) / max(int(np.count_nonzero(truth)), 1), 1)
+    fidelity = round(100.0 * int(good) / int(total), 1) if total else 0.0
+    located = []
+    rock_y, rock_x = np.nonzero(worldmap[:, :, 1] > 0)
+    if samples_pos is not None:
+        for sx, sy in zip(*samples_pos):
+            located.append(bool(rock_x.size) and bool(
+                np.min((sx - rock_x) ** 2 + (sy - rock_y) ** 2) < 9.0))
+    return (mapped, fidelity, sum(located), tuple(located))
+
+
+def reference_map_view(rover, stats):
+    """map_view as first written."""
+    worldmap = rover.worldmap
+    navigable = np.ascontiguousarray(worldmap[:, :, 2])
+    obstacle = np.ascontiguousarray(worldmap[:, :, 0])
+    for channel in (obstacle, navigable):
+        count = np.count_nonzero(channel)
+        if count:
+            channel *= 255.0 * count / channel.sum(dtype=np.float64)
+    obstacle[navigable >= obstacle] = 0
+    plotmap = np.zeros((200, 200, 3), dtype=np.uint8)
+    plotmap[:, :, 0] = np.clip(obstacle, 0, 255)
+    plotmap[:, :, 2] = np.clip(navigable, 0, 255)
+    view = cv2.addWeighted(plotmap, 1.0, rover.ground_truth, 0.5, 0)
+    if rover.samples_pos is not None:
+        for (sx, sy), found in zip(zip(*rover.samples_pos), stats.located_mask):
+            if found:
+                x, y = int(sx), int(sy)
+                view[max(y - 2, 0):y + 2, max(x - 2, 0):x + 2] = 255
+    view = np.ascontiguousarray(np.flipud(view))
+    lines = (f"Time: {rover.total_time or 0.0:.1f} s", f"Mapped: {stats.mapped}%",
+             f"Fidelity: {stats.fidelity}%", "Rocks",
+             f"  Located: {stats.located}", f"  Collected: {rover.samples_collected}")
+    for i, text in enumerate(lines):
+        cv2.putText(view, text, (0, 10 + 15 * i), cv2.FONT_HERSHEY_COMPLEX, 0.4,
+                    (255, 255, 255), 1)
+    return view
+
+
+def random_rover(rng) -> RoverState:
+    rover = RoverState(ground_truth=np.zeros((200, 200, 3), np.uint8), total_time=float(rng.uniform(0, 99)))
+    rover.ground_truth[rng.random((200, 200)) < 0.3, 1] = 255
+    wm = rover.worldmap
+    wm[rng.random((200, 200)) < 0.2, 0] = rng.integers(1, 40, 1)[0] * 2
+    wm[rng.random((200, 200)) < 0.2, 2] = 255
+    wm[rng.random((200, 200)) < 0.05, 2] = rng.uniform(0, 300)  # any value, not just 255
+    wm[rng.random((200, 200)) < 0.001, 1] = 255
+    rover.samples_pos = (rng.uniform(0, 200, 6), rng.uniform(0, 200, 6))
+    return rover
+
+
+def test_map_statistics_and_view_equal_the_first_implementation():
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        rover = random_rover(rng)
+        for _ in range(3):  # repeated views: only the obstacle channel changes between them
+            stats = map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
+            expected = reference_map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
+            assert (stats.mapped, stats.fidelity, stats.located, stats.located_mask) == expected
+            np.testing.assert_array_equal(map_view(rover, stats), reference_map_view(rover, stats))
+            rover.worldmap[rng.random((200, 200)) < 0.01, 0] += 2
+        # A changed navigable channel is not taken from the last view's cache.
+        rover.worldmap[rng.random((200, 200)) < 0.01, 2] = 255
+        stats = map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
+        np.testing.assert_array_equal(map_view(rover, stats), reference_map_view(rover, stats))
+
+
+def test_jpeg_cache_reencodes_a_changed_image_and_reuses_an_identical_one():
+    from supporting_functions import JpegCache, encode_jpeg_b64
+
+    rng = np.random.default_rng(2)
+    img = rng.integers(0, 256, (200, 200, 3), np.uint8)
+    cache = JpegCache()
+    first = cache.encode(img, copy=True)
+    assert first == encode_jpeg_b64(img) and (cache.encoded, cache.reused) == (1, 0)
+    assert cache.encode(img.copy()) == first and (cache.encoded, cache.reused) == (1, 1)
+    changed = img.copy()
+    changed[199, 199, 2] ^= 1  # one byte: encoded again (JPEG may round it away, though)
+    assert cache.encode(changed) == encode_jpeg_b64(changed) and cache.encoded == 2
+    changed = changed.copy()  # (the cache keeps the array it encoded, unless copy=True)
+    changed[:16, :16] = 255  # a visible change
+    second = cache.encode(changed)
+    assert second == encode_jpeg_b64(changed) != first and cache.encoded == 3
+    img[0, 0, 0] ^= 1  # copy=True: later changes to the caller's array do not matter
+    assert cache.encode(changed) == second and cache.reused == 2 and cache.encoded == 3
+    assert cache.encode(changed[:100]) == encode_jpeg_b64(changed[:100])  # another shape
+
+
+@pytest.mark.parametrize("text", ["0", "6", "-0.0000", "0.2000", "+1.5000", "97.44", "104.56",
+                                  "359.9999", "007", "12.3", "-2.5", "1.23456", "1000.0000"])
+@pytest.mark.parametrize("decimals", [None, 2, 4])
+def test_parse_float_shortcut_is_float_of_the_text(text, decimals):
+    value = parse_float(text, decimals)
+    assert value == float(text) and math.copysign(1, value) == math.copysign(1, float(text))
+
+
+def test_decode_image_rgb_equals_bgr_swapped():
+    from supporting_functions import decode_image
+
+    rng = np.random.default_rng(4)
+    rgb = cv2.resize(rng.integers(0, 256, (10, 20, 3), np.uint8), (320, 160))
+    for ext in (".jpg", ".png"):
+        ok, buf = cv2.imencode(ext, rgb)
+        assert ok
+        img, raw = decode_image(base64.b64encode(buf.tobytes()).decode())
+        expected = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        np.testing.assert_array_equal(img, expected)
+        assert raw == buf.tobytes()
