@@ -102,7 +102,7 @@ def make_socketio_server(**kwargs):
     import socketio
 
     if _version("python-socketio")[0] >= 5:
-        return CompatServer(**kwargs)
+        return CompatServer(serializer=FastJSONPacket, **kwargs)
     return socketio.Server(**kwargs)
 
 
@@ -135,8 +135,49 @@ try:
                 return None
             return super()._handle_connect(eio_sid, namespace, data)
 
+    class FastJSONPacket(_socketio.packet.Packet):
+        """Socket.IO packet that JSON-encodes events of plain strings with orjson.
+
+        The answer to every telemetry is an event of ~15-30 kB of base64 strings; the
+        standard library's encoder escapes it character by character, several times
+        slower than orjson. The text sent stays exactly the standard library's
+        (``json.dumps(data, separators=(",", ":"))``): the shortcut is taken only for lists
+        and dicts of strings (no numbers, whose formatting could differ) and only when
+        orjson's output has no backslash (nothing was escaped), no DEL and is ASCII --
+        then both libraries write every character as it is. Anything else, and
+        decoding, is the standard library's, as before.
+        """
+
+        def encode(self):
+            if (self.packet_type == _socketio.packet.EVENT and self.id is None
+                    and self.namespace in (None, "/") and _orjson is not None
+                    and _only_strings(self.data)):
+                text = _orjson.dumps(self.data)
+                if b"\\" not in text and b"\x7f" not in text and text.isascii():
+                    return "2" + text.decode("ascii")
+            return super().encode()
 except ImportError:  # reported by check_socketio_versions() at startup
     CompatServer = None  # type: ignore[assignment,misc]
+    FastJSONPacket = None  # type: ignore[assignment,misc]
+
+try:
+    import orjson as _orjson
+except ImportError:  # optional: the standard library's encoder is used then
+    _orjson = None
+
+
+def _only_strings(data: object, depth: int = 0) -> bool:
+    """Whether ``data`` is str, or a list/dict (str keys) of such, at most 3 levels deep."""
+    if isinstance(data, str):
+        return True
+    if depth > 2:
+        return False
+    if isinstance(data, list):
+        return all(_only_strings(v, depth + 1) for v in data)
+    if isinstance(data, dict):
+        return all(isinstance(k, str) and _only_strings(v, depth + 1) for k, v in data.items())
+    return False
+
 
 def fast_apply_mask(data: bytes, mask, length: int | None = None, offset: int = 0) -> bytes:
     """RFC 6455 unmasking, as eventlet's ``RFC6455WebSocket._apply_mask``.

@@ -393,3 +393,23 @@ def test_repeated_telemetry_is_parsed_once_and_a_changed_one_again(autopilot, mo
     autopilot.step(moved, now=1.3)  # equal to the last accepted one: its parse is reused
     assert len(calls) == 3 and autopilot.bad_frames == 1 and autopilot.telemetry is not None
 
+
+@pytest.mark.parametrize("data", [
+    ["data", {"throttle": "0.2", "brake": "0", "steering_angle": "-3.1",
+              "inset_image1": "/9j/4AA+QS=", "inset_image2": ""}],
+    ["pickup", {}], ["data", {"a": 'say "hi"'}], ["data", {"a": "back\\slash"}],
+    ["data", {"a": "line\nbreak\t\x01"}], ["data", {"a": "caf\u00e9 \u221e"}], ["data", {"a": "\x7f"}],
+    ["data", {"a": 1.5, "b": 1e16, "c": 1e-05, "d": 2, "e": None, "f": True}],
+    ["data", {"a": ["x", {"b": "y"}]}], ["data", {1: "x"}], ["data"], ["data", "text"],
+])
+def test_fast_json_packet_writes_exactly_the_standard_librarys_text(data):
+    if rover_drive.FastJSONPacket is None:
+        pytest.skip("python-socketio 4")
+    from socketio import packet
+
+    expected = packet.Packet(packet.EVENT, data=data, namespace="/").encode()
+    assert rover_drive.FastJSONPacket(packet.EVENT, data=data, namespace="/").encode() == expected
+    assert expected == "2" + json.dumps(data, separators=(",", ":"))
+    # Decoding is the standard library's.
+    decoded = rover_drive.FastJSONPacket(encoded_packet=expected)
+    assert decoded.data == json.loads(expected[1:])
