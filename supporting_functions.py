@@ -24,6 +24,7 @@ import base64
 import csv
 import dataclasses
 import datetime as _dt
+import functools
 import math
 import os
 import re
@@ -421,8 +422,32 @@ def map_statistics(worldmap: np.ndarray, ground_truth: np.ndarray,
     A sample counts as located when any rock cell (green > 0) lies within
     3 m of its position (the positions the first telemetry reported).
     """
-    nav = _channel(worldmap, 2) > 0
-    truth = _channel(ground_truth, 1) > 0
+    global _last_scores
+    nav_raw, rock_raw, truth_raw = (_channel(worldmap, 2), _channel(worldmap, 1),
+                                    _channel(ground_truth, 1))
+    samples = None if samples_pos is None else tuple(tuple(map(float, v)) for v in samples_pos)
+    last = _last_scores
+    if last is not None and last[3] == samples and all(
+            a.shape == b.shape and a.dtype == b.dtype and cv2.norm(a, b, cv2.NORM_INF) == 0
+            for a, b in zip(last[:3], (nav_raw, rock_raw, truth_raw))):
+        return last[4]
+    stats = _map_statistics(nav_raw, rock_raw, truth_raw, samples_pos)
+    _last_scores = (nav_raw, rock_raw, truth_raw, samples, stats)
+    return stats
+
+
+# The last inputs map_statistics() scored -- the navigable and rock channels, the ground
+# truth's green channel (contiguous copies) and the samples -- and its result. A repeated
+# telemetry changes none of them (only obstacle evidence grows): equal values (NORM_INF of
+# the difference is 0, so a NaN never matches) give the same scores.
+_last_scores: tuple | None = None
+
+
+def _map_statistics(nav_raw: np.ndarray, rock_raw: np.ndarray, truth_raw: np.ndarray,
+                    samples_pos) -> MapStats:
+    """``map_statistics`` of the (200, 200) navigable, rock and ground-truth channels."""
+    nav = nav_raw > 0
+    truth = truth_raw > 0
     good = np.count_nonzero(nav & truth)
     total = np.count_nonzero(nav)
     mapped = round(100.0 * int(good) / max(int(np.count_nonzero(truth)), 1), 1)
@@ -431,7 +456,7 @@ def map_statistics(worldmap: np.ndarray, ground_truth: np.ndarray,
     if samples_pos is not None:
         samples = list(zip(*samples_pos))
         located = (False,) * len(samples)
-        rock = _channel(worldmap, 1) > 0
+        rock = rock_raw > 0
         # np.nonzero of the 2-D mask, via the flat indices (much faster in NumPy 2).
         rock_y, rock_x = np.divmod(np.flatnonzero(rock), rock.shape[1])
         if samples and rock_x.size:
@@ -538,10 +563,48 @@ def map_view(Rover: RoverState, stats: MapStats | None = None) -> np.ndarray:
     lines = (f"Time: {Rover.total_time or 0.0:.1f} s", f"Mapped: {stats.mapped}%",
              f"Fidelity: {stats.fidelity}%", "Rocks",
              f"  Located: {stats.located}", f"  Collected: {Rover.samples_collected}")
-    for i, text in enumerate(lines):  # uint8 image: works with OpenCV 4 and 5
-        cv2.putText(view, text, (0, 10 + 15 * i), cv2.FONT_HERSHEY_COMPLEX, 0.4,
-                    (255, 255, 255), 1)
+    for i, text in enumerate(lines):
+        _put_text(view, i, text, (0, 10 + 15 * i))
     return view
+
+
+MAP_FONT, MAP_FONT_SCALE = cv2.FONT_HERSHEY_COMPLEX, 0.4
+
+
+@functools.lru_cache(maxsize=256)
+def _text_box(text: str, origin: tuple[int, int], shape: tuple[int, ...]) -> tuple[slice, slice]:
+    """The rows and columns ``cv2.putText`` may change for this line, with a 2 px margin.
+
+    Found by drawing it on black: (OpenCV 5 anti-aliases) a pixel that stays black there
+    has zero coverage, and a pixel with zero coverage keeps its colour on any background.
+    """
+    canvas = np.zeros(shape[:2], np.uint8)
+    cv2.putText(canvas, text, origin, MAP_FONT, MAP_FONT_SCALE, 255, 1)
+    rows, cols = np.flatnonzero(canvas.any(axis=1)), np.flatnonzero(canvas.any(axis=0))
+    if not rows.size:
+        return slice(0, 0), slice(0, 0)
+    return (slice(max(int(rows[0]) - 2, 0), int(rows[-1]) + 3),
+            slice(max(int(cols[0]) - 2, 0), int(cols[-1]) + 3))
+
+
+# Per text line of the map inset: (text, box, the box before drawing, the box after).
+_last_text: dict[int, tuple] = {}
+
+
+def _put_text(view: np.ndarray, line: int, text: str, origin: tuple[int, int]) -> None:
+    """``cv2.putText(view, text, origin, ...)`` in white, reusing the last drawing of this
+    line when the text and the pixels under it are the same as then (the result inside
+    the box depends on those alone; outside it nothing changes)."""
+    box = _text_box(text, origin, view.shape)
+    region = view[box]
+    last = _last_text.get(line)
+    if last is not None and last[0] == text and last[1] == box and last[2].shape == region.shape \
+            and cv2.norm(last[2], region, cv2.NORM_INF) == 0:
+        region[...] = last[3]
+        return
+    before = region.copy()
+    cv2.putText(view, text, origin, MAP_FONT, MAP_FONT_SCALE, (255, 255, 255), 1)
+    _last_text[line] = (text, box, before, region.copy())
 
 
 def create_output_images(Rover: RoverState, stats: MapStats | None = None,

@@ -713,3 +713,27 @@ def test_decode_image_rgb_equals_bgr_swapped():
         expected = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
         np.testing.assert_array_equal(img, expected)
         assert raw == buf.tobytes()
+
+
+def test_map_view_text_cache_hits_and_misses_match_put_text():
+    from supporting_functions import _text_box
+
+    rng = np.random.default_rng(12)
+    rover = random_rover(rng)
+    stats = map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
+    first = map_view(rover, stats)
+    np.testing.assert_array_equal(map_view(rover, stats), first)  # every cache hit
+    np.testing.assert_array_equal(first, reference_map_view(rover, stats))
+    rover.worldmap[150:199, 0:60, 2] = 255  # new pixels under the text (north-west corner)
+    rover.total_time = 1234.5  # and a new first line
+    stats = map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
+    np.testing.assert_array_equal(map_view(rover, stats), reference_map_view(rover, stats))
+    # putText changes nothing outside the line's box, whatever the background.
+    for text in ("Time: 88.8 s", "Mapped: 100.0%", "  Collected: 6", "Rocks"):
+        rows, cols = _text_box(text, (0, 25), (200, 200, 3))
+        for _ in range(5):
+            bg = rng.integers(0, 256, (200, 200, 3), np.uint8)
+            drawn = bg.copy()
+            cv2.putText(drawn, text, (0, 25), cv2.FONT_HERSHEY_COMPLEX, 0.4, (255, 255, 255), 1)
+            drawn[rows, cols] = bg[rows, cols]
+            np.testing.assert_array_equal(drawn, bg)
