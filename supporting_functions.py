@@ -422,25 +422,8 @@ def map_statistics(worldmap: np.ndarray, ground_truth: np.ndarray,
     A sample counts as located when any rock cell (green > 0) lies within
     3 m of its position (the positions the first telemetry reported).
     """
-    global _last_scores
-    nav_raw, rock_raw, truth_raw = (_channel(worldmap, 2), _channel(worldmap, 1),
-                                    _channel(ground_truth, 1))
-    samples = None if samples_pos is None else tuple(tuple(map(float, v)) for v in samples_pos)
-    last = _last_scores
-    if last is not None and last[3] == samples and all(
-            a.shape == b.shape and a.dtype == b.dtype and cv2.norm(a, b, cv2.NORM_INF) == 0
-            for a, b in zip(last[:3], (nav_raw, rock_raw, truth_raw))):
-        return last[4]
-    stats = _map_statistics(nav_raw, rock_raw, truth_raw, samples_pos)
-    _last_scores = (nav_raw, rock_raw, truth_raw, samples, stats)
-    return stats
-
-
-# The last inputs map_statistics() scored -- the navigable and rock channels, the ground
-# truth's green channel (contiguous copies) and the samples -- and its result. A repeated
-# telemetry changes none of them (only obstacle evidence grows): equal values (NORM_INF of
-# the difference is 0, so a NaN never matches) give the same scores.
-_last_scores: tuple | None = None
+    return _map_statistics(_channel(worldmap, 2), _channel(worldmap, 1), _channel(ground_truth, 1),
+                           samples_pos)
 
 
 def _map_statistics(nav_raw: np.ndarray, rock_raw: np.ndarray, truth_raw: np.ndarray,

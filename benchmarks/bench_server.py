@@ -107,13 +107,13 @@ def stage_clock(spent: dict[str, float]):
 
     def wrap(stage, func):
         def timed(*args, **kwargs):
-            t0 = time.perf_counter()
+            t0 = clock()
             active.append(stage)
             try:
                 return func(*args, **kwargs)
             finally:
                 active.pop()
-                dt = (time.perf_counter() - t0) * 1e3
+                dt = (clock() - t0) * 1e3
                 spent[stage] += dt
                 if active:  # e.g. decode_image inside parse_telemetry
                     spent[active[-1]] -= dt
@@ -133,6 +133,12 @@ def stage_clock(spent: dict[str, float]):
             setattr(module, name, func)
 
 
+#: The in-process timings' clock: wall-clock, or with ``--cpu`` this thread's CPU time with
+#: OpenCV on one thread (so that all the work is on this thread's clock): time spent waiting
+#: for a busy core does not count, which keeps figures comparable on a shared machine.
+clock = time.perf_counter
+
+
 def bench_work(frames: list[dict], truth: np.ndarray, chains: int, passes: int) -> dict:
     """{"distinct"|"repeated": {"total": ..., stage: ...}} medians/p95 in ms."""
     kinds = ("distinct", "repeated") if chains > 1 else ("distinct",)
@@ -141,9 +147,9 @@ def bench_work(frames: list[dict], truth: np.ndarray, chains: int, passes: int) 
         autopilot = Autopilot.create(truth)
         for f, data in enumerate(frames):
             for c in range(chains):
-                t0 = time.perf_counter()
+                t0 = clock()
                 autopilot.step(data, now=f / 30.0)
-                totals[kinds[min(c, 1)]].append((time.perf_counter() - t0) * 1e3)
+                totals[kinds[min(c, 1)]].append((clock() - t0) * 1e3)
     split = {k: {s: [] for s in STAGES} for k in kinds}
     spent = dict.fromkeys(STAGES, 0.0)
     with stage_clock(spent):
@@ -238,12 +244,22 @@ def main() -> None:
     parser.add_argument("--round-trips", type=int, default=600,
                         help="telemetry/reply pairs over loopback, per kind (default: %(default)s)")
     parser.add_argument("--no-round-trip", action="store_true", help="only the in-process work")
+    parser.add_argument("--cpu", action="store_true",
+                        help="time the in-process work in CPU time, OpenCV on one thread, instead "
+                             "of wall-clock (steadier on a busy machine)")
     parser.add_argument("--profile-server", type=Path, default=None, metavar="PROF",
                         help="run the round trip's server under cProfile, write its stats here")
     args = parser.parse_args()
+    global clock
+    if args.cpu:
+        import cv2
+
+        cv2.setNumThreads(1)
+        clock = time.thread_time
     sf.tune_malloc()  # as rover_drive.main() does
     frames, truth, source = telemetry_frames(args.frames)
-    print(f"frames: {source}, each fed {args.chains} times")
+    print(f"frames: {source}, each fed {args.chains} times; "
+          f"{'CPU time, OpenCV on 1 thread' if args.cpu else 'wall-clock'}")
     work = bench_work(frames, truth, args.chains, args.passes)
     for kind, stages in work.items():
         print(f"work per {kind} telemetry")
