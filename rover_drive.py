@@ -42,7 +42,7 @@ from decision import decision_step
 from perception import perception_step, segment
 from supporting_functions import (DEFAULT_GROUND_TRUTH, JpegCache, MapStats, RecordingWriter,
                                   RoverState, Telemetry, TelemetryError, create_output_images,
-                                  load_ground_truth,
+                                  encode_jpeg_b64, load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)
 
@@ -265,9 +265,9 @@ class Autopilot:
     # pure function of the data, so equal data (a repeated telemetry) reuses it.
     _last_data: "dict | None" = dataclasses.field(default=None, repr=False)
     _last_telemetry: "Telemetry | None" = dataclasses.field(default=None, repr=False)
-    # The inset JPEGs: an image equal to the last one encoded is not encoded again.
+    # The map inset's JPEG: a view equal to the last one encoded is not encoded again. (The
+    # vision inset is encoded once per distinct frame already: see Frame.vision_b64.)
     map_jpeg: JpegCache = dataclasses.field(default_factory=JpegCache, repr=False)
-    vision_jpeg: JpegCache = dataclasses.field(default_factory=JpegCache, repr=False)
     _fps_frames: int = 0
     _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
 
@@ -316,7 +316,7 @@ class Autopilot:
                 return "pickup", {}
             self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
             if last.vision_b64 is None:  # the vision image depends on the segmentation alone
-                last.vision_b64 = self.vision_jpeg.encode(Rover.vision_image, copy=True)
+                last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
             inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last.vision_b64,
                                                   map_jpeg=self.map_jpeg)
             self.telemetry = telemetry
