@@ -413,3 +413,28 @@ def test_fast_json_packet_writes_exactly_the_standard_librarys_text(data):
     # Decoding is the standard library's.
     decoded = rover_drive.FastJSONPacket(encoded_packet=expected)
     assert decoded.data == json.loads(expected[1:])
+
+
+def test_a_subclass_overriding_drive_gets_fresh_scores_and_insets(ground_truth_png):
+    """The plug-in point: another autopilot's drive() writes the map its own way; scoring and
+    the map inset follow the map it wrote (their caches compare contents, not frames)."""
+    from supporting_functions import load_ground_truth, map_view
+
+    class Painter(rover_drive.Autopilot):
+        def drive(self, telemetry, frame):
+            rover = self.rover
+            rover.worldmap[100, 60 + self.frames, 2] = 255  # one new navigable cell each time
+            rover.throttle, rover.brake, rover.steer = 0.5, 0, 1.0
+
+    assert rover_drive.autopilot_class("report") is rover_drive.Autopilot
+    painter = Painter.create(load_ground_truth(ground_truth_png))
+    image = jpeg_b64(corridor_frame())
+    views = []
+    for _ in range(3):  # the same telemetry 3 times, as the chains deliver it
+        event, payload = painter.step(telemetry(image), now=1.0)
+        assert event == "data" and payload["throttle"] == "0.5" and payload["steering_angle"] == "1"
+        expected = rover_drive.JpegCache().encode(map_view(painter.rover, painter.stats))
+        assert payload["inset_image1"] == expected
+        views.append(payload["inset_image1"])
+    assert len(set(views)) == 3 and painter.stats.fidelity == 100.0
+    assert not painter.completed
