@@ -2,7 +2,8 @@
 
 Reads the real Udacity data from ``../shared/udacity`` (beside the repository) at run time and
 renders the real ground truth (``World.from_map_bw`` on the real ``map_bw.png``) with the
-default ``Renderer`` (UNITY camera, test_dataset style, JPEG q75 4:2:0). Each row shows: real
+default ``Renderer`` (UNITY camera, test_dataset style, JPEG q75 4:2:0) at the logged poses, with
+the simulator's sign conventions (``roversim.realdata.render_logged``). Each row shows: real
 frame | rendered frame | the autopilot's segmentation of both (navigable RGB > 160 in blue,
 obstacle RGB < 135 in red, gold rock HSV [0,100,110]..[70,255,255] in yellow).
 
@@ -12,7 +13,6 @@ Run from the repository root: ``python tools/make_sim_vs_real.py`` (writes docs/
 from __future__ import annotations
 
 import argparse
-import csv
 import logging
 import sys
 from pathlib import Path
@@ -25,6 +25,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from roversim.camera import Renderer  # noqa: E402
+from roversim.realdata import load_real_frame, read_robot_log, render_logged  # noqa: E402
 from roversim.world import World  # noqa: E402
 
 log = logging.getLogger("make_sim_vs_real")
@@ -66,20 +67,15 @@ def main(argv: list[str] | None = None) -> None:
     world = World.from_map_bw(args.udacity / "calibration_images" / "map_bw.png",
                               args.udacity / "spawn_points.json")
     renderer = Renderer(world)
-    with open(args.udacity / "test_dataset" / "robot_log.csv") as fh:
-        rows = list(csv.reader(fh, delimiter=";"))[1:]
+    frames = read_robot_log(args.udacity / "test_dataset" / "robot_log.csv")
     # the sample seen in frames 127-133: nearest spawn point to those camera positions
-    cam = np.array([[float(rows[i][5]), float(rows[i][6])] for i in (127, 133)]).mean(axis=0)
+    cam = np.array([[frames[i].x, frames[i].y] for i in (127, 133)]).mean(axis=0)
     spawn = world.spawn_points[np.argmin(np.hypot(*(world.spawn_points - cam).T))]
     lines = []
     for i in args.frames:
-        path, x, y, pitch, yaw, roll = rows[i][0], *(float(rows[i][k]) for k in (5, 6, 7, 8, 9))
-        pitch = pitch - 360 if pitch > 180 else pitch
-        roll = roll - 360 if roll > 180 else roll
         samples = [(spawn[0], spawn[1], 0.15)] if i in SAMPLE_FRAMES else []
-        real = cv2.imread(str(args.udacity / "test_dataset" / "IMG" / Path(path).name))[..., ::-1]
-        jpg = renderer.render_jpeg(x, y, yaw, pitch, roll, samples)
-        sim = cv2.imdecode(np.frombuffer(jpg, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+        real = load_real_frame(frames[i])
+        sim = render_logged(renderer, frames[i], samples)
         tiles = [_label(real, f"real #{i}"), _label(sim, "roversim")]
         if not args.no_segmentation:
             tiles += [_label(segment(real), "real thresholds"), _label(segment(sim), "sim thresholds")]
