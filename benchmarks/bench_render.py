@@ -68,15 +68,16 @@ def drive_path(world: World, n: int, step: float = 0.2) -> list[Pose]:
     return poses
 
 
-def time_calls(fns: Sequence[Callable], poses: Sequence[Pose]) -> np.ndarray:  # type: ignore[type-arg]
-    """ms per call, (len(fns), len(poses)); the functions are interleaved pose by pose so that
-    they share the machine's load."""
-    out = np.zeros((len(fns), len(poses)))
-    for j, p in enumerate(poses):
-        for i, fn in enumerate(fns):
-            t0 = time.perf_counter()
-            fn(*p)
-            out[i, j] = time.perf_counter() - t0
+def time_calls(fns: Sequence[Callable], poses: Sequence[Pose], rounds: int = 1) -> np.ndarray:  # type: ignore[type-arg]
+    """ms per call, (rounds, len(fns), len(poses)); the functions are interleaved pose by pose
+    so that they share the machine's load."""
+    out = np.zeros((rounds, len(fns), len(poses)))
+    for r in range(rounds):
+        for j, p in enumerate(poses):
+            for i, fn in enumerate(fns):
+                t0 = time.perf_counter()
+                fn(*p)
+                out[r, i, j] = time.perf_counter() - t0
     return 1e3 * out
 
 
@@ -120,6 +121,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=None, help="world seed (default: the default world)")
     parser.add_argument("--map", type=Path, default=None, help="render this Udacity-format map_bw.png instead")
     parser.add_argument("--level", action="store_true", help="also time with pitch = roll = 0 (no warp)")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="passes over the poses (default 3); also reported: the median of each pose's "
+                             "best pass, which shrugs off other processes' load on a shared machine")
     parser.add_argument("--reference", type=Path, default=None,
                         help="another version of roversim/camera.py to measure alongside")
     parser.add_argument("--udacity", type=Path, default=ROOT.parent / "shared" / "udacity",
@@ -151,10 +155,12 @@ def main(argv: list[str] | None = None) -> None:
         runs.append(("render() level", [renderers[k].render for k in names]))
     for label, fns in runs:
         ps = [(x, y, yaw, 0.0, 0.0) for x, y, yaw, _, _ in poses] if label.endswith("level") else poses
-        ms = time_calls(fns, ps)
-        for name, row in zip(names, ms):
-            log.info("[%s] %-16s median %.2f ms  p95 %.2f ms  (%d poses)", name, label, np.median(row),
-                     np.percentile(row, 95), len(row))
+        ms = time_calls(fns, ps, max(args.rounds, 1))
+        for k, name in enumerate(names):
+            every, best = ms[:, k].ravel(), ms[:, k].min(axis=0)
+            log.info("[%s] %-16s median %.2f ms  p95 %.2f ms  (%d calls); best of %d per pose: median %.2f  p95 %.2f",
+                     name, label, np.median(every), np.percentile(every, 95), every.size, ms.shape[0],
+                     np.median(best), np.percentile(best, 95))
     if "reference" in renderers:
         new, ref = renderers["new"], renderers["reference"]
         diff = np.stack([np.abs(new.render(*p).astype(np.int16) - ref.render(*p).astype(np.int16))

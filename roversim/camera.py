@@ -1,7 +1,7 @@
 """The rover's front camera: pinhole model (``CameraModel``) and a height-field ray-marching
 renderer (``Renderer``) that imitates the Unity simulator's RecordCam frames.
 
-Sources (cited as [cm] = /work/shared/docs/camera-model.md, [us] = unity-simulator.md):
+Sources (cited as [cm] = ../shared/docs/camera-model.md, [us] = unity-simulator.md):
 
 * Geometry ([cm] "Key numbers", [us] 5): 320x160 px, vertical FOV 70 deg -> f = 114.25 px,
   principal point at index (159.5, 79.5), camera 0.2146 m above the ground and 0.4287 m ahead
@@ -30,12 +30,16 @@ Rendering design (everything pose-independent is precomputed in ``Renderer.__ini
    per column is marched through a 0.125 m resampling of the world's height field, at optical
    depths growing geometrically by ``DEPTH_RATIO`` from the 0.1 m near clip to ``MAX_DEPTH``.
 2. The running maximum of the top-elevation tangent ``(H - h_cam) / z`` along each column is
-   non-decreasing, so the first sample hit by a pixel of elevation tangent ``t`` is found for all
-   pixels at once with a single ``np.searchsorted`` (per-column offsets keep columns apart).
-   Floor hits (height 0) are then placed analytically, ``z = h_cam / -t``.
+   non-decreasing, so each pixel row shows the first sample whose running top edge covers it,
+   and one pass along the ray finds them all. Floor hits (height 0) are placed analytically,
+   ``z = h_cam / -t``. The compiled kernel ``roversim.raymarch.render_level_canvas`` does this
+   column by column, stops each march once the column's top row is covered and sphere-traces
+   the open floor near the camera; ``_render_level_numpy`` is the same maths vectorised over
+   all (sample, column) pairs, kept as the kernel's test reference.
 3. Body pitch/roll: the level canvas is warped with the rotation homography ``K R K_canvas^-1``
    (``cv2.warpPerspective``). This is exact for a rotation about the camera centre; the true
    camera centre moves only ~7 mm per degree of pitch (0.43 m lever arm), which is ignored.
+   Only the canvas pixels the warp reads are rendered (``_bounds``).
 4. Textures are functions of world position only (no per-frame noise), so a static rover
    renders byte-identical frames.
 """
@@ -53,6 +57,7 @@ from typing import ClassVar, Iterable, Sequence
 import cv2
 import numpy as np
 
+from roversim.raymarch import render_level_canvas
 from roversim.world import World
 
 log = logging.getLogger(__name__)
@@ -245,6 +250,8 @@ class Renderer:
     FINE: ClassVar[int] = 8  # height-field resampling (cells per metre)
     OUTLINE_SMOOTH: ClassVar[float] = 0.4  # m, blur of the floor outline (rounds the 1 m staircase)
     MARGIN: ClassVar[int] = 12  # px of extra level canvas on every side (covers |roll| <~ 4 deg)
+    CLEAR_MARGIN: ClassVar[float] = 0.01  # m kept from walls when sphere-tracing the floor
+    WARP_PAD: ClassVar[int] = 2  # px rendered beyond the canvas area a tilted frame maps to
     DEPTH_RATIO: ClassVar[float] = 1.02  # geometric step of the march depths (2 %)
     MAX_DEPTH: ClassVar[float] = 160.0  # m, optical depth of the last march sample
     FLOOR_GROW: ClassVar[float] = 0.7  # m, the visible floor reaches this far past the nav edge
@@ -301,6 +308,7 @@ class Renderer:
         self._cw, self._ch = cam.width + 2 * m, cam.height + 2 * m  # level canvas size
         self._ccx, self._ccy = cam.cx + m, cam.cy + m
         self._K_canvas = np.array([[f, 0, self._ccx], [0, f, self._ccy], [0, 0, 1.0]])
+        self._K_canvas_inv = np.linalg.inv(self._K_canvas)
         self._hc = np.float32(cam.cam_height_m)
         self._col = np.arange(self._cw, dtype=np.int32)
         # per canvas column: lateral slope (left / forward) of the column's vertical plane
@@ -318,6 +326,7 @@ class Renderer:
         self._zg = (cam.cam_height_m / -self._t[:self._jh]).astype(np.float32)  # floor depth per row
         self._build_fields(rng)
         self._build_tables(rng)
+        self._build_kernel_args()
 
     # ------------------------------------------------------------ precompute
     @classmethod
@@ -353,6 +362,10 @@ class Renderer:
         h = h * (1.0 + 0.03 * crag)
         h = np.where(nav, 0.0, np.maximum(h, 0.02)).astype(np.float32)
         self._fine_h = np.ascontiguousarray(h).ravel()
+        # floor clearance (m): every point closer than this to a cell's centre area is floor
+        # (distance to the nearest non-floor cell centre, less a cell diagonal and CLEAR_MARGIN)
+        dist = cv2.distanceTransform((h == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / F
+        self._clear = (dist - (math.sqrt(2.0) / F + self.CLEAR_MARGIN)).astype(np.float32).ravel()
         # wall shading: Lambert on the smoothed height field, times soft albedo blotches
         hs = cv2.GaussianBlur(h, (0, 0), 1.0 * F)  # 1 m: hides the facets of the bilinear 1 m field
         gx = cv2.Sobel(hs, cv2.CV_32F, 1, 0, ksize=3) * (F / 8.0)
@@ -434,6 +447,40 @@ class Renderer:
         self._rock_lvl = (lvl * self._rn * self._rn).astype(np.int32)
         self._rock_off = ((nf + fog_level(zs)) * 256).astype(np.int32)
 
+    def _build_kernel_args(self) -> None:
+        """Pack the tables for ``roversim.raymarch.render_level_canvas`` (documented there) and
+        run it once, so that compiling (first use on a machine) or loading the cached machine
+        code happens here, not in the first frame."""
+        cw, ch, m = self._cw, self._ch, self.MARGIN
+        self._col_f = np.arange(cw, dtype=float)
+        self._full_bounds = (0, cw, np.zeros(cw, np.int64), np.full(cw, ch, np.int64))
+        self._crop_lo = np.full(cw, m, np.int64)  # the level frame: canvas rows m .. m + height - 1
+        self._crop_hi = np.full(cw, ch - m, np.int64)
+        f_over_z = np.ascontiguousarray(self._invz_f.ravel())
+        key_offset = np.float32(ch - self._ccy)
+
+        def key(top: np.ndarray) -> np.ndarray:  # rows covered by a top edge (px), as the kernel
+            return np.clip(top + key_offset, 0, ch).astype(np.int32)
+
+        floor_top = (np.float32(0.0) - self._hc) * f_over_z  # top edge of floor samples (px)
+        floor_key = key(floor_top)
+        floor_last = np.full(ch + 1, -1, np.int32)
+        np.maximum.at(floor_last, floor_key, np.arange(self._n, dtype=np.int32))
+        peak_key = key((self._fine_h.max() - self._hc) * f_over_z)
+        ray_len = np.sqrt(1.0 + self._k.astype(float) ** 2).astype(np.float32)
+        self._march = (self._z, self._zF, f_over_z, key_offset, peak_key, floor_top, floor_key, floor_last,
+                       ray_len, np.float32(1.0 / math.log(self.DEPTH_RATIO)))
+        self._rows = (self._t, self._jh, self._zg)
+        self._terrain = (self._fine_h, self._shade, self._clear, self._fw, np.float32(self.FINE), self._hc)
+        self._rock = (self._rock_tex, self._rn, self._rs, self._rock_lvl, self._rock_off)
+        self._sand = (self._sand_tex, self._tn, self._ts, np.ascontiguousarray(self._sand_lvl.ravel()),
+                      np.ascontiguousarray(self._sand_off.ravel()), self._sand_base,
+                      self._fringe.view(np.float32).reshape(-1, 4), self._fringe_w, np.float32(self._fringe_scale))
+        self._grid_static = (bool(self.grid), np.float32(self.GRID_LINE_INTENSITY),
+                             np.float32(self.GRID_LINE_WIDTH / 2))
+        x, y = self.world.start_pos
+        self._render_level(x, y, 0.0, need_depth=True)
+
     # ---------------------------------------------------------------- render
     def render(self, x: float, y: float, yaw_deg: float, pitch_deg: float = 0.0, roll_deg: float = 0.0,
                samples: Iterable[tuple[float, float, float]] = ()) -> np.ndarray:
@@ -443,20 +490,51 @@ class Renderer:
         ground. Returns a (160, 320, 3) uint8 RGB image.
         """
         samples = list(samples)
-        canvas, zbuf = self._render_level(x, y, yaw_deg, need_depth=bool(samples))
+        cam, m = self.camera, self.MARGIN
+        pitch = cam.mount_pitch_deg + pitch_deg
+        level = abs(pitch) < 1e-6 and abs(roll_deg) < 1e-6
+        hom = None if level else self._homography(pitch_deg, roll_deg)
+        canvas, zbuf = self._render_level(x, y, yaw_deg, need_depth=bool(samples), bounds=self._bounds(hom))
         if samples:
             cam_xy = self._camera_xy(x, y, yaw_deg)
             for sx, sy, diam in samples:
                 self._draw_sample(canvas, zbuf, cam_xy, yaw_deg, float(sx), float(sy), float(diam))
-        pitch = self.camera.mount_pitch_deg + pitch_deg
-        m = self.MARGIN
-        cam = self.camera
-        if abs(pitch) < 1e-6 and abs(roll_deg) < 1e-6:
+        if hom is None:
             return np.ascontiguousarray(canvas[m:m + cam.height, m:m + cam.width])
-        r = cam.with_pose(pitch_deg, roll_deg).rotation() @ _B.T  # level camera -> tilted camera
-        hom = cam.K @ r @ np.linalg.inv(self._K_canvas)
         return cv2.warpPerspective(canvas, hom, (cam.width, cam.height), flags=cv2.INTER_LINEAR,
                                    borderMode=cv2.BORDER_REPLICATE)
+
+    def _homography(self, pitch_deg: float, roll_deg: float) -> np.ndarray:
+        """3x3 map from level-canvas pixels to output pixels of the camera tilted by body
+        ``pitch_deg`` / ``roll_deg``: ``K R K_canvas^-1`` (a rotation about the camera centre)."""
+        r = self.camera.with_pose(pitch_deg, roll_deg).rotation() @ _B.T  # level camera -> tilted camera
+        return self.camera.K @ r @ self._K_canvas_inv
+
+    def _bounds(self, hom: np.ndarray | None) -> tuple[int, int, np.ndarray, np.ndarray]:
+        """The canvas pixels the output reads, as kernel bounds ``(col_lo, col_hi, row_lo,
+        row_hi)`` (columns, then bottom-up rows per column, half-open).
+
+        Level camera (``hom`` None): the centre crop. Tilted: the output rectangle mapped into
+        the canvas by ``hom^-1`` is a convex quadrilateral; per column, the rows between the
+        images of the output's top and bottom edges (straight lines, as a homography keeps
+        lines), widened by WARP_PAD px for the bilinear taps.
+        """
+        cam, m, ch, cw = self.camera, self.MARGIN, self._ch, self._cw
+        if hom is None:
+            return m, m + cam.width, self._crop_lo, self._crop_hi
+        inv = np.linalg.inv(hom)
+        w1, h1 = cam.width - 1, cam.height - 1
+        corners = inv @ np.array([[0.0, w1, 0.0, w1], [0.0, 0.0, h1, h1], [1.0, 1.0, 1.0, 1.0]])
+        (xtl, xtr, xbl, xbr), (ytl, ytr, ybl, ybr) = corners[:2] / corners[2]
+        pad = self.WARP_PAD
+        col_lo = max(int(math.floor(min(xtl, xbl))) - pad, 0)
+        col_hi = min(int(math.ceil(max(xtr, xbr))) + pad + 1, cw)
+        u = self._col_f
+        y_top = ytl + (u - xtl) * ((ytr - ytl) / (xtr - xtl))  # top-down canvas rows
+        y_bot = ybl + (u - xbl) * ((ybr - ybl) / (xbr - xbl))
+        y0 = np.clip(np.floor(y_top) - pad, 0, ch - 1).astype(np.int64)
+        y1 = np.clip(np.ceil(y_bot) + pad, 0, ch - 1).astype(np.int64)
+        return col_lo, col_hi, ch - 1 - y1, ch - y0
 
     def render_jpeg(self, x: float, y: float, yaw_deg: float, pitch_deg: float = 0.0, roll_deg: float = 0.0,
                     samples: Iterable[tuple[float, float, float]] = ()) -> bytes:
@@ -470,9 +548,33 @@ class Renderer:
         fw, rt = self.camera.cam_forward_m, self.camera.cam_right_m
         return x + c * fw + s * rt, y + s * fw - c * rt
 
-    def _render_level(self, x: float, y: float, yaw_deg: float,
-                      need_depth: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
-        """Level-camera canvas (ch, cw, 3) uint8 RGB and (if asked) its depth buffer (m)."""
+    def _render_level(self, x: float, y: float, yaw_deg: float, need_depth: bool = False,
+                      bounds: tuple[int, int, np.ndarray, np.ndarray] | None = None,
+                      ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Level-camera canvas (ch, cw, 3) uint8 RGB and (if asked) its depth buffer (m, inf =
+        sky), rendered by the compiled per-column kernel (``roversim.raymarch``). ``bounds``
+        (see ``_bounds``) restricts the pixels rendered, the others are undefined; default: all."""
+        F = self.FINE
+        cx, cy = self._camera_xy(x, y, yaw_deg)
+        a = math.radians(yaw_deg)
+        c, s = np.float32(math.cos(a)), np.float32(math.sin(a))
+        A = c - s * self._k  # world dx per metre of optical depth, per column
+        B = s + c * self._k  # world dy per metre of optical depth, per column
+        pose = (np.float32(cx), np.float32(cy), np.float32(cx * F), np.float32(cy * F), A, B)
+        f = self.camera.focal_px
+        grid = self._grid_static + (np.float32(abs(s) / f), np.float32(abs(c) / f),
+                                    np.float32(f * self.camera.cam_height_m))
+        canvas = np.empty((self._ch, self._cw, 3), np.uint8)
+        zbuf = np.empty((self._ch, self._cw) if need_depth else (1, 1), np.float32)
+        render_level_canvas(canvas, zbuf, need_depth, pose, self._full_bounds if bounds is None else bounds,
+                            self._march, self._rows, self._terrain, self._rock, self._sand, grid, self._sky_idx,
+                            self._lut)
+        return canvas, (zbuf if need_depth else None)
+
+    def _render_level_numpy(self, x: float, y: float, yaw_deg: float,
+                            need_depth: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+        """``_render_level`` in vectorised NumPy over (sample, column) and pixels: the reference
+        the compiled kernel is tested against (same float32 operations, ~3x slower)."""
         F, W, n, cw, ch, jh = self.FINE, self._fw, self._n, self._cw, self._ch, self._jh
         cx, cy = self._camera_xy(x, y, yaw_deg)
         a = math.radians(yaw_deg)

@@ -277,3 +277,46 @@ def test_rendered_frames_resemble_the_real_test_dataset() -> None:
     assert np.median(sim_nav) == pytest.approx(np.median(real_nav), abs=0.06)
     assert np.percentile(sim_nav, 90) == pytest.approx(np.percentile(real_nav, 90), abs=0.06)
     assert max(sim_gold) == 0.0  # no false rock detections without samples
+
+
+# ------------------------------------------------------- compiled kernel vs NumPy
+KERNEL_POSES = [(0.0, 0.0, 30.0), (3.5, -2.0, 123.0), (-6.0, 4.0, 250.0), (1.0, 7.5, 310.0)]
+
+
+@pytest.mark.parametrize("style,grid", [("test_dataset", False), ("calibration", True)])
+def test_kernel_matches_the_numpy_reference(style: str, grid: bool) -> None:
+    world = World.default()
+    r = Renderer(world, style=style, grid=grid)
+    x0, y0 = world.start_pos
+    for dx, dy, yaw in KERNEL_POSES:
+        canvas, z = r._render_level(x0 + dx, y0 + dy, yaw, need_depth=True)
+        ref, z_ref = r._render_level_numpy(x0 + dx, y0 + dy, yaw, need_depth=True)
+        # the same float32 operations in the same order: identical images and depths
+        assert np.array_equal(canvas, ref), (dx, dy, yaw, int((canvas != ref).any(-1).sum()))
+        assert np.array_equal(z, z_ref)
+    # a flat open floor (sphere-traced almost to the walls) and a wall right ahead
+    for world, pose in ((World.flat(), (100.0, 100.0, 77.0)), (wall_world(120), (118.0, 100.0, 0.0))):
+        r = Renderer(world, style=style, grid=grid)
+        canvas, z = r._render_level(*pose, need_depth=True)
+        ref, z_ref = r._render_level_numpy(*pose, need_depth=True)
+        assert np.array_equal(canvas, ref) and np.array_equal(z, z_ref)
+
+
+def test_tilted_frames_read_only_rendered_pixels() -> None:
+    world = World.default()
+    r = Renderer(world)
+    x, y = world.start_pos
+    for pitch, roll in ((0.4, 0.8), (-0.6, -1.5), (1.35, 1.6), (0.0, 3.5)):
+        hom = r._homography(pitch, roll)
+        full, _ = r._render_level(x, y, 140.0)
+        bounded = np.zeros_like(full)  # pixels outside the bounds stay 0 here
+        col_lo, col_hi, row_lo, row_hi = r._bounds(hom)
+        assert 0 <= col_lo < col_hi <= r._cw and (row_lo >= 0).all() and (row_hi <= r._ch).all()
+        part, _ = r._render_level(x, y, 140.0, bounds=(col_lo, col_hi, row_lo, row_hi))
+        for c in range(col_lo, col_hi):
+            rows = slice(r._ch - row_hi[c], r._ch - row_lo[c])  # bottom-up rows -> top-down slice
+            bounded[rows, c] = part[rows, c]
+        warp = [cv2.warpPerspective(img, hom, (320, 160), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_REPLICATE) for img in (full, bounded)]
+        assert np.array_equal(warp[0], warp[1]), (pitch, roll)
+        assert np.array_equal(r.render(x, y, 140.0, pitch, roll), warp[0])

@@ -1,0 +1,221 @@
+"""The renderer's inner loop, compiled with Numba: one height-field ray march per canvas column.
+
+``Renderer`` (``roversim.camera``) precomputes every pose-independent table and calls
+:func:`render_level_canvas` once per frame. The kernel computes what the vectorised NumPy
+reference ``Renderer._render_level_numpy`` computes, with the same float32 operations in the
+same order, but column by column and only as far as each column needs:
+
+* With a level camera every canvas column is a vertical plane through the camera holding one
+  2D ray. Along it the optical depth grows geometrically, ``z_i = near * DEPTH_RATIO ** i`` (m).
+* Sample ``i`` lies in the fine height-field cell under ``(cam_x + z_i A, cam_y + z_i B)``
+  (world m; ``A``, ``B`` = world dx, dy per metre of optical depth in that column). Its top
+  edge is ``f (H_i - h_cam) / z_i`` px above the principal row; the running maximum ``M_i`` of
+  that along the ray occludes everything behind it.
+* Bottom-up canvas row ``j`` shows the first sample whose running top edge covers it: with
+  ``key_i = floor(M_i + ch - ccy)`` (clipped to 0..ch) rows ``j < key_i`` are covered. Keys
+  never decrease, so the first sample of row ``j`` is one after the last sample with
+  ``key <= j``: the march records ``last[key_i] = i`` (no branch per pixel) and a running
+  maximum over ``last`` gives every row's sample.
+* The march of a column stops as soon as its highest wanted row is covered, or when not even
+  the highest terrain point could cover more rows further out (``peak_key``).
+* Near the camera the ray usually crosses open floor, where 2 % depth steps are dense
+  (half of all samples lie within 2 m). There it is *sphere-traced*: the clearance field says
+  how far around a cell everything is floor, so whole runs of samples are known to be floor
+  (height 0) without reading them; their keys are tabulated (``floor_key``, ``floor_last``).
+* Rows below the horizon whose first sample is floor (or sky) show the floor, placed
+  analytically at depth ``h_cam / -t_j``; rows whose first sample is a wall cell get the
+  wall's shade and texture there; rows above every sample are sky.
+
+The kernel writes RGB from the shared colour table straight into the canvas. Canvas frame: the
+level camera's image ``MARGIN`` px larger on every side, row 0 at the top; world metres,
+1 map px = 1 m. ``cache=True``: compiled once per machine into ``__pycache__`` beside this file
+(or ``NUMBA_CACHE_DIR``); later imports load the machine code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["render_level_canvas", "MIN_SKIP"]
+
+#: the wall texture's along-wall axis: world direction (0.8, 0.6)
+ALONG_X = np.float32(0.8)
+ALONG_Y = np.float32(0.6)
+#: the grid lines lie at x, y = GRID_PHASE + k (m)
+GRID_PHASE = np.float32(0.5)
+#: largest colour-table intensity
+MAX_INTENSITY = np.float32(255.0)
+#: sphere-trace the floor only while a step skips at least this many samples (a step costs a log)
+MIN_SKIP = 8
+_F0 = np.float32(0.0)
+_F2 = np.float32(2.0)
+
+
+@njit(cache=True, nogil=True)
+def _bilinear(quads: np.ndarray, width: int, scale: np.float32, wx: np.float32, wy: np.float32) -> np.float32:
+    """Bilinear lookup of a square field ``width`` cells wide, ``scale`` cells per metre, at the
+    world point (wx, wy) (m); cell centres at (k + 0.5) / scale, clamped to the field. ``quads``
+    (width^2, 4) holds each cell's (f[r, c], f[r, c+1], f[r+1, c], f[r+1, c+1]): one load."""
+    hi = np.float32(width - 1.001)
+    fx = min(max(wx * scale - np.float32(0.5), _F0), hi)
+    fy = min(max(wy * scale - np.float32(0.5), _F0), hi)
+    ix = np.int32(fx)
+    iy = np.int32(fy)
+    fx = fx - np.float32(ix)
+    fy = fy - np.float32(iy)
+    q = iy * width + ix
+    f00, f01, f10, f11 = quads[q, 0], quads[q, 1], quads[q, 2], quads[q, 3]
+    top = f00 + fx * (f01 - f00)
+    bot = f10 + fx * (f11 - f10)
+    return top + fy * (bot - top)
+
+
+@njit(cache=True, nogil=True)
+def _line_cover(w: np.float32, half_footprint: np.float32, half_width: np.float32) -> np.float32:
+    """Box-filter coverage (0..1) of the grid line nearest to world coordinate ``w`` (m): the
+    overlap of the pixel footprint ``w -+ half_footprint`` with the line ``-+ half_width``."""
+    d = abs(w - GRID_PHASE - np.rint(w - GRID_PHASE))
+    overlap = min(d + half_footprint, half_width) - max(d - half_footprint, -half_width)
+    return max(overlap, _F0) / (_F2 * half_footprint)
+
+
+@njit(cache=True, nogil=True)
+def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, pose: tuple,
+                        bounds: tuple, march: tuple, rows: tuple, terrain: tuple, rock: tuple,
+                        sand: tuple, grid: tuple, sky_idx: np.ndarray, lut: np.ndarray) -> None:
+    """Render (part of) the level camera's canvas in place.
+
+    Args:
+        canvas: (ch, cw, 3) uint8 RGB output, row 0 at the top.
+        zbuf: (ch, cw) float32 optical depth (m; inf = sky), written only if ``need_depth``.
+        pose: ``(cam_x, cam_y, cam_xF, cam_yF, A, B)``: camera centre (world m, and in fine
+            cells) and, per canvas column (cw,), the world dx, dy per metre of optical depth.
+        bounds: ``(col_lo, col_hi, row_lo, row_hi)``: render columns ``col_lo <= c < col_hi``
+            and in each the bottom-up rows ``row_lo[c] <= j < row_hi[c]``; other pixels are
+            left untouched.
+        march: ``(z, zF, f_over_z, key_offset, peak_key, floor_top, floor_key, floor_last,
+            ray_len, inv_log_ratio)``: sample depths (n,) in m and in fine cells, focal / depth
+            (px/m), ``ch - ccy`` (px), per sample the highest key any terrain could give, the
+            top edge (px) and key of floor, per key the last floor sample with it (ch + 1,),
+            per column the world distance per metre of depth ``sqrt(1 + k^2)`` (cw,),
+            ``1 / ln(DEPTH_RATIO)``.
+        rows: ``(t, jh, zg)``: elevation tangent of every bottom-up row (ch,), the number of
+            rows below the horizon and their floor depths (jh,) (m).
+        terrain: ``(fine_h, shade, clear, fine_w, fine, h_cam)``: flattened (fine_w, fine_w)
+            heights (m), wall shade (< 0 = floor) and floor clearance (m: every point closer
+            than this to the cell is floor; <= 0 elsewhere) at ``fine`` cells per metre; the
+            camera height (m).
+        rock: ``(tex, n, scale, lvl, off)``: wall texture levels (flattened uint8, n x n
+            texels each, ``scale`` texels per metre), per-sample level and colour-table offsets.
+        sand: ``(tex, n, scale, lvl, off, base, fringe, fringe_w, fringe_scale)``: floor
+            texture levels, per-row level and colour-table offsets, (jh, cw) screen-space
+            brightness, and the darkening next to walls (``_bilinear`` quads, fringe_w cells
+            wide, fringe_scale cells per metre).
+        grid: ``(on, intensity, half_width, sx, cy, fh)``: draw the 1 m floor grid, the lines'
+            sand intensity and half width (m), and for the pixel footprints ``|sin yaw| / f``,
+            ``|cos yaw| / f`` (1/px) and ``f h_cam`` (px m).
+        sky_idx: (ch,) colour-table row of the sky per bottom-up row; lut: (N, 3) uint8 RGB.
+    """
+    cam_x, cam_y, cam_xF, cam_yF, A, B = pose
+    col_lo, col_hi, row_lo, row_hi = bounds
+    z, zF, f_over_z, key_offset, peak_key, floor_top, floor_key, floor_last, ray_len, inv_log_ratio = march
+    t, jh, zg = rows
+    fine_h, shade, clear, fine_w, fine, h_cam = terrain
+    rock_tex, rock_n, rock_scale, rock_lvl, rock_off = rock
+    sand_tex, sand_n, sand_scale, sand_lvl, sand_off, sand_base, fringe, fringe_w, fringe_scale = sand
+    grid_on, grid_intensity, grid_half, grid_sx, grid_cy, grid_fh = grid
+    ch = canvas.shape[0]
+    n = z.shape[0]
+    ch_f = np.float32(ch)
+    last_cell = np.float32(fine_w - 1)
+    rock_mask, sand_mask = rock_n - 1, sand_n - 1
+    last = np.empty(ch + 1, np.int32)  # per key: the last sample with that key (-1: none)
+    hits = np.empty(ch, np.int32)  # per bottom-up row: its first sample (n = none: sky)
+    for col in range(col_lo, col_hi):
+        a, b = A[col], B[col]
+        j_lo, j_hi = row_lo[col], row_hi[col]
+        # 1a. the open floor around the camera: sphere-trace the clearance field
+        i = 0
+        while i < n:
+            fx = min(max(zF[i] * a + cam_xF, _F0), last_cell)
+            fy = min(max(zF[i] * b + cam_yF, _F0), last_cell)
+            free = clear[np.int32(fy) * fine_w + np.int32(fx)]  # m of floor all around
+            if free <= _F0:
+                break
+            z_far = z[i] + free / ray_len[col]  # samples up to this depth are floor
+            i_far = min(np.int32(np.log(z_far / z[0]) * inv_log_ratio), n - 1)
+            while i_far > i and z[i_far] > z_far:
+                i_far -= 1
+            if i_far - i < MIN_SKIP:
+                break
+            i = i_far + 1
+        last[:] = -1
+        run_max = np.float32(-np.inf)
+        key = 0
+        if i > 0:  # samples 0 .. i-1 are floor: their running top edge and keys are tabulated
+            key = floor_key[i - 1]
+            last[:key] = floor_last[:key]
+            last[key] = i - 1
+            run_max = floor_top[i - 1]
+        # 1b. march on until the highest wanted row is covered
+        while i < n:
+            fx = min(max(zF[i] * a + cam_xF, _F0), last_cell)
+            fy = min(max(zF[i] * b + cam_yF, _F0), last_cell)
+            top = (fine_h[np.int32(fy) * fine_w + np.int32(fx)] - h_cam) * f_over_z[i]
+            run_max = max(run_max, top)  # px above the principal row, occluding all behind
+            key = np.int32(min(max(run_max + key_offset, _F0), ch_f))
+            last[key] = i
+            i += 1
+            if key >= j_hi or key >= peak_key[i - 1]:
+                break  # all wanted rows covered, or no later sample can cover more
+        last[key] = n - 1  # the samples not marched cover no more rows than the last one
+        latest = -1
+        for j in range(j_hi):
+            latest = max(latest, last[j])
+            hits[j] = latest + 1  # one after the last sample that does not cover row j
+        # 2. shade the rows: floor, wall or sky
+        hl_cached = -1
+        for j in range(j_lo, j_hi):
+            i = hits[j]
+            sky = i >= n
+            hl = min(i, n - 1)
+            if hl != hl_cached:  # a new sample: its world point and wall shade
+                hl_cached = hl
+                zw = z[hl]
+                wx = zw * a + cam_x
+                wy = zw * b + cam_y
+                cell = (np.int32(min(max(wy * fine, _F0), last_cell)) * fine_w
+                        + np.int32(min(max(wx * fine, _F0), last_cell)))
+                s_hit = shade[cell]
+                along = np.int32((wx * ALONG_X + wy * ALONG_Y) * rock_scale) & rock_mask
+            depth = zw
+            if j < jh and (sky or s_hit < _F0):  # floor, at its analytic depth
+                depth = zg[j]
+                gx = depth * a + cam_x
+                gy = depth * b + cam_y
+                ti = ((np.int32(gy * sand_scale) & sand_mask) * sand_n
+                      + (np.int32(gx * sand_scale) & sand_mask) + sand_lvl[j])
+                val = np.float32(sand_tex[ti]) * sand_base[j, col]
+                val *= _bilinear(fringe, fringe_w, fringe_scale, gx, gy)
+                if grid_on:
+                    zz = depth * depth / grid_fh  # m per px across rows, over |A| or |B|
+                    half_x = (depth * grid_sx + abs(a) * zz + np.float32(1e-4)) * np.float32(0.5)
+                    half_y = (depth * grid_cy + abs(b) * zz + np.float32(1e-4)) * np.float32(0.5)
+                    cover = max(_line_cover(gx, half_x, grid_half), _line_cover(gy, half_y, grid_half))
+                    val += cover * (grid_intensity - val)
+                idx = np.int32(min(max(val, _F0), MAX_INTENSITY)) + sand_off[j]
+            elif sky:
+                depth = np.float32(np.inf)
+                idx = sky_idx[j]
+            else:  # wall: texture in (along-wall, elevation) coordinates
+                elev = zw * t[j] + h_cam
+                ri = (np.int32(elev * rock_scale) & rock_mask) * rock_n + along + rock_lvl[hl]
+                val = np.float32(rock_tex[ri]) * s_hit
+                idx = np.int32(min(max(val, _F0), MAX_INTENSITY)) + rock_off[hl]
+            row = ch - 1 - j
+            canvas[row, col, 0] = lut[idx, 0]
+            canvas[row, col, 1] = lut[idx, 1]
+            canvas[row, col, 2] = lut[idx, 2]
+            if need_depth:
+                zbuf[row, col] = depth
