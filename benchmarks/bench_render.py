@@ -68,16 +68,17 @@ def drive_path(world: World, n: int, step: float = 0.2) -> list[Pose]:
     return poses
 
 
-def time_calls(fns: Sequence[Callable], poses: Sequence[Pose], rounds: int = 1) -> np.ndarray:  # type: ignore[type-arg]
+def time_calls(fns: Sequence[Callable], poses: Sequence[Pose], rounds: int = 1,  # type: ignore[type-arg]
+               clock: Callable[[], float] = time.perf_counter) -> np.ndarray:
     """ms per call, (rounds, len(fns), len(poses)); the functions are interleaved pose by pose
     so that they share the machine's load."""
     out = np.zeros((rounds, len(fns), len(poses)))
     for r in range(rounds):
         for j, p in enumerate(poses):
             for i, fn in enumerate(fns):
-                t0 = time.perf_counter()
+                t0 = clock()
                 fn(*p)
-                out[r, i, j] = time.perf_counter() - t0
+                out[r, i, j] = clock() - t0
     return 1e3 * out
 
 
@@ -124,6 +125,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rounds", type=int, default=3,
                         help="passes over the poses (default 3); also reported: the median of each pose's "
                              "best pass, which shrugs off other processes' load on a shared machine")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="wall-clock time (default) or this thread's CPU time (ignores time spent "
+                             "waiting for a core when other processes load the machine)")
     parser.add_argument("--reference", type=Path, default=None,
                         help="another version of roversim/camera.py to measure alongside")
     parser.add_argument("--udacity", type=Path, default=ROOT.parent / "shared" / "udacity",
@@ -131,7 +135,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-fidelity", action="store_true", help="skip the real-frame IoU measure")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    log.info("import roversim.camera: %.0f ms", IMPORT_MS)
+    log.info("import roversim.camera: %.0f ms; timing with the %s clock", IMPORT_MS, args.clock)
     if args.map:
         world = World.from_map_bw(args.map)
     else:
@@ -155,7 +159,8 @@ def main(argv: list[str] | None = None) -> None:
         runs.append(("render() level", [renderers[k].render for k in names]))
     for label, fns in runs:
         ps = [(x, y, yaw, 0.0, 0.0) for x, y, yaw, _, _ in poses] if label.endswith("level") else poses
-        ms = time_calls(fns, ps, max(args.rounds, 1))
+        clock = time.perf_counter if args.clock == "wall" else time.thread_time
+        ms = time_calls(fns, ps, max(args.rounds, 1), clock)
         for k, name in enumerate(names):
             every, best = ms[:, k].ravel(), ms[:, k].min(axis=0)
             log.info("[%s] %-16s median %.2f ms  p95 %.2f ms  (%d calls); best of %d per pose: median %.2f  p95 %.2f",

@@ -309,6 +309,8 @@ class Renderer:
         self._ccx, self._ccy = cam.cx + m, cam.cy + m
         self._K_canvas = np.array([[f, 0, self._ccx], [0, f, self._ccy], [0, 0, 1.0]])
         self._K_canvas_inv = np.linalg.inv(self._K_canvas)
+        self._K = cam.K
+        self._mount = _rot_y(cam.mount_pitch_deg)
         self._hc = np.float32(cam.cam_height_m)
         self._col = np.arange(self._cw, dtype=np.int32)
         # per canvas column: lateral slope (left / forward) of the column's vertical plane
@@ -507,8 +509,13 @@ class Renderer:
     def _homography(self, pitch_deg: float, roll_deg: float) -> np.ndarray:
         """3x3 map from level-canvas pixels to output pixels of the camera tilted by body
         ``pitch_deg`` / ``roll_deg``: ``K R K_canvas^-1`` (a rotation about the camera centre)."""
-        r = self.camera.with_pose(pitch_deg, roll_deg).rotation() @ _B.T  # level camera -> tilted camera
-        return self.camera.K @ r @ self._K_canvas_inv
+        return self._K @ self._level_to_tilted(pitch_deg, roll_deg) @ self._K_canvas_inv
+
+    def _level_to_tilted(self, pitch_deg: float, roll_deg: float) -> np.ndarray:
+        """R: level-camera frame -> tilted-camera frame (both OpenCV axes), as
+        ``CameraModel.with_pose(pitch_deg, roll_deg).rotation() @ _B.T`` without the copies."""
+        r_body = _rot_y(pitch_deg) @ _rot_x(roll_deg) @ self._mount
+        return _B @ r_body.T @ _B.T
 
     def _bounds(self, hom: np.ndarray | None) -> tuple[int, int, np.ndarray, np.ndarray]:
         """The canvas pixels the output reads, as kernel bounds ``(col_lo, col_hi, row_lo,
@@ -522,7 +529,7 @@ class Renderer:
         cam, m, ch, cw = self.camera, self.MARGIN, self._ch, self._cw
         if hom is None:
             return m, m + cam.width, self._crop_lo, self._crop_hi
-        inv = np.linalg.inv(hom)
+        inv = np.linalg.inv(hom)  # (a rotation's inverse would do, but this stays exact for any hom)
         w1, h1 = cam.width - 1, cam.height - 1
         corners = inv @ np.array([[0.0, w1, 0.0, w1], [0.0, 0.0, h1, h1], [1.0, 1.0, 1.0, 1.0]])
         (xtl, xtr, xbl, xbr), (ytl, ytr, ybl, ybr) = corners[:2] / corners[2]

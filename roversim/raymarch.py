@@ -26,7 +26,8 @@ same order, but column by column and only as far as each column needs:
   analytically at depth ``h_cam / -t_j``; rows whose first sample is a wall cell get the
   wall's shade and texture there; rows above every sample are sky.
 
-The kernel writes RGB from the shared colour table straight into the canvas. Canvas frame: the
+Pixels are shaded column by column into colour-table indices, then the colours are written
+row by row into the canvas. Canvas frame: the
 level camera's image ``MARGIN`` px larger on every side, row 0 at the top; world metres,
 1 map px = 1 m. ``cache=True``: compiled once per machine into ``__pycache__`` beside this file
 (or ``NUMBA_CACHE_DIR``); later imports load the machine code.
@@ -132,6 +133,7 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
     rock_mask, sand_mask = rock_n - 1, sand_n - 1
     last = np.empty(ch + 1, np.int32)  # per key: the last sample with that key (-1: none)
     hits = np.empty(ch, np.int32)  # per bottom-up row: its first sample (n = none: sky)
+    colour = np.empty((canvas.shape[1], ch), np.int32)  # [column, bottom-up row]: colour-table row
     for col in range(col_lo, col_hi):
         a, b = A[col], B[col]
         j_lo, j_hi = row_lo[col], row_hi[col]
@@ -213,9 +215,15 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
                 ri = (np.int32(elev * rock_scale) & rock_mask) * rock_n + along + rock_lvl[hl]
                 val = np.float32(rock_tex[ri]) * s_hit
                 idx = np.int32(min(max(val, _F0), MAX_INTENSITY)) + rock_off[hl]
-            row = ch - 1 - j
-            canvas[row, col, 0] = lut[idx, 0]
-            canvas[row, col, 1] = lut[idx, 1]
-            canvas[row, col, 2] = lut[idx, 2]
+            colour[col, j] = idx
             if need_depth:
-                zbuf[row, col] = depth
+                zbuf[ch - 1 - j, col] = depth
+    # 3. colours from the table, row by row (contiguous writes into the row-major canvas)
+    for row in range(ch):
+        j = ch - 1 - row
+        for col in range(col_lo, col_hi):
+            if row_lo[col] <= j < row_hi[col]:
+                idx = colour[col, j]
+                canvas[row, col, 0] = lut[idx, 0]
+                canvas[row, col, 1] = lut[idx, 1]
+                canvas[row, col, 2] = lut[idx, 2]
