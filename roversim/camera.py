@@ -251,7 +251,7 @@ class Renderer:
     OUTLINE_SMOOTH: ClassVar[float] = 0.4  # m, blur of the floor outline (rounds the 1 m staircase)
     MARGIN: ClassVar[int] = 12  # px of extra level canvas on every side (covers |roll| <~ 4 deg)
     CLEAR_MARGIN: ClassVar[float] = 0.01  # m kept from walls when sphere-tracing the floor
-    WARP_PAD: ClassVar[int] = 2  # px rendered beyond the canvas area a tilted frame maps to
+    WARP_PAD: ClassVar[int] = 1  # px rendered beyond the canvas area a tilted frame maps to (bilinear taps)
     DEPTH_RATIO: ClassVar[float] = 1.02  # geometric step of the march depths (2 %)
     MAX_DEPTH: ClassVar[float] = 160.0  # m, optical depth of the last march sample
     FLOOR_GROW: ClassVar[float] = 0.7  # m, the visible floor reaches this far past the nav edge

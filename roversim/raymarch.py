@@ -133,6 +133,7 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
     rock_mask, sand_mask = rock_n - 1, sand_n - 1
     last = np.empty(ch + 1, np.int32)  # per key: the last sample with that key (-1: none)
     hits = np.empty(ch, np.int32)  # per bottom-up row: its first sample (n = none: sky)
+    floor = np.zeros(n + 1, np.bool_)  # per sample marched in this column: its cell is floor
     colour = np.empty((canvas.shape[1], ch), np.int32)  # [column, bottom-up row]: colour-table row
     for col in range(col_lo, col_hi):
         a, b = A[col], B[col]
@@ -159,12 +160,15 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
             key = floor_key[i - 1]
             last[:key] = floor_last[:key]
             last[key] = i - 1
+            floor[:i] = True
             run_max = floor_top[i - 1]
         # 1b. march on until the highest wanted row is covered
         while i < n:
             fx = min(max(zF[i] * a + cam_xF, _F0), last_cell)
             fy = min(max(zF[i] * b + cam_yF, _F0), last_cell)
-            top = (fine_h[np.int32(fy) * fine_w + np.int32(fx)] - h_cam) * f_over_z[i]
+            height = fine_h[np.int32(fy) * fine_w + np.int32(fx)]
+            floor[i] = height == _F0
+            top = (height - h_cam) * f_over_z[i]
             run_max = max(run_max, top)  # px above the principal row, occluding all behind
             key = np.int32(min(max(run_max + key_offset, _F0), ch_f))
             last[key] = i
@@ -182,7 +186,8 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
             i = hits[j]
             sky = i >= n
             hl = min(i, n - 1)
-            if hl != hl_cached:  # a new sample: its world point and wall shade
+            on_floor = j < jh and (sky or floor[i])
+            if not on_floor and hl != hl_cached:  # a new wall sample: its world point and shade
                 hl_cached = hl
                 zw = z[hl]
                 wx = zw * a + cam_x
@@ -191,8 +196,7 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
                         + np.int32(min(max(wx * fine, _F0), last_cell)))
                 s_hit = shade[cell]
                 along = np.int32((wx * ALONG_X + wy * ALONG_Y) * rock_scale) & rock_mask
-            depth = zw
-            if j < jh and (sky or s_hit < _F0):  # floor, at its analytic depth
+            if on_floor:  # at its analytic depth
                 depth = zg[j]
                 gx = depth * a + cam_x
                 gy = depth * b + cam_y
@@ -211,6 +215,7 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
                 depth = np.float32(np.inf)
                 idx = sky_idx[j]
             else:  # wall: texture in (along-wall, elevation) coordinates
+                depth = zw
                 elev = zw * t[j] + h_cam
                 ri = (np.int32(elev * rock_scale) & rock_mask) * rock_n + along + rock_lvl[hl]
                 val = np.float32(rock_tex[ri]) * s_hit

@@ -306,7 +306,10 @@ def test_tilted_frames_read_only_rendered_pixels() -> None:
     world = World.default()
     r = Renderer(world)
     x, y = world.start_pos
-    for pitch, roll in ((0.4, 0.8), (-0.6, -1.5), (1.35, 1.6), (0.0, 3.5)):
+    rng = np.random.default_rng(1)
+    tilts = [(0.4, 0.8), (-0.6, -1.5), (1.35, 1.6), (0.0, 3.5), (2.0, 0.0)]
+    tilts += [(float(p), float(q)) for p, q in zip(rng.uniform(-2.0, 2.0, 12), rng.uniform(-3.5, 3.5, 12))]
+    for pitch, roll in tilts:
         hom = r._homography(pitch, roll)
         full, _ = r._render_level(x, y, 140.0)
         bounded = np.zeros_like(full)  # pixels outside the bounds stay 0 here
