@@ -476,7 +476,7 @@ class Renderer:
         self._terrain = (self._fine_h, self._shade, self._clear, self._fw, np.float32(self.FINE), self._hc)
         self._rock = (self._rock_tex, self._rn, self._rs, self._rock_lvl, self._rock_off)
         self._sand = (self._sand_tex, self._tn, self._ts, np.ascontiguousarray(self._sand_lvl.ravel()),
-                      np.ascontiguousarray(self._sand_off.ravel()), self._sand_base,
+                      np.ascontiguousarray(self._sand_off.ravel()), np.ascontiguousarray(self._sand_base.T),
                       self._fringe.view(np.float32).reshape(-1, 4), self._fringe_w, np.float32(self._fringe_scale))
         self._grid_static = (bool(self.grid), np.float32(self.GRID_LINE_INTENSITY),
                              np.float32(self.GRID_LINE_WIDTH / 2))

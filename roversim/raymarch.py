@@ -110,9 +110,9 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
         rock: ``(tex, n, scale, lvl, off)``: wall texture levels (flattened uint8, n x n
             texels each, ``scale`` texels per metre), per-sample level and colour-table offsets.
         sand: ``(tex, n, scale, lvl, off, base, fringe, fringe_w, fringe_scale)``: floor
-            texture levels, per-row level and colour-table offsets, (jh, cw) screen-space
-            brightness, and the darkening next to walls (``_bilinear`` quads, fringe_w cells
-            wide, fringe_scale cells per metre).
+            texture levels, per-row level and colour-table offsets, screen-space brightness
+            (cw, jh) (column-major, as the kernel walks), and the darkening next to walls
+            (``_bilinear`` quads, fringe_w cells wide, fringe_scale cells per metre).
         grid: ``(on, intensity, half_width, sx, cy, fh)``: draw the 1 m floor grid, the lines'
             sand intensity and half width (m), and for the pixel footprints ``|sin yaw| / f``,
             ``|cos yaw| / f`` (1/px) and ``f h_cam`` (px m).
@@ -202,7 +202,7 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
                 gy = depth * b + cam_y
                 ti = ((np.int32(gy * sand_scale) & sand_mask) * sand_n
                       + (np.int32(gx * sand_scale) & sand_mask) + sand_lvl[j])
-                val = np.float32(sand_tex[ti]) * sand_base[j, col]
+                val = np.float32(sand_tex[ti]) * sand_base[col, j]
                 val *= _bilinear(fringe, fringe_w, fringe_scale, gx, gy)
                 if grid_on:
                     zz = depth * depth / grid_fh  # m per px across rows, over |A| or |B|
