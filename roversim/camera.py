@@ -454,6 +454,8 @@ class Renderer:
         run it once, so that compiling (first use on a machine) or loading the cached machine
         code happens here, not in the first frame."""
         cw, ch, m = self._cw, self._ch, self.MARGIN
+        if len(self._lut) > np.iinfo(np.int16).max + 1:  # the kernel keeps colour indices as int16
+            raise ValueError(f"colour table too large for the kernel: {len(self._lut)} rows (FOG_LEVELS?)")
         self._col_f = np.arange(cw, dtype=float)
         self._full_bounds = (0, cw, np.zeros(cw, np.int64), np.full(cw, ch, np.int64))
         self._crop_lo = np.full(cw, m, np.int64)  # the level frame: canvas rows m .. m + height - 1

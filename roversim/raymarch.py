@@ -26,9 +26,9 @@ same order, but column by column and only as far as each column needs:
   analytically at depth ``h_cam / -t_j``; rows whose first sample is a wall cell get the
   wall's shade and texture there; rows above every sample are sky.
 
-Pixels are shaded column by column into colour-table indices, then the colours are written
-row by row into the canvas. Canvas frame: the
-level camera's image ``MARGIN`` px larger on every side, row 0 at the top; world metres,
+Pixels are shaded column by column into colour-table indices (int16), then the colours are
+written row by row into the canvas. Canvas frame: the level camera's image ``MARGIN`` px larger
+on every side, row 0 at the top; world metres,
 1 map px = 1 m. ``cache=True``: compiled once per machine into ``__pycache__`` beside this file
 (or ``NUMBA_CACHE_DIR``); later imports load the machine code.
 """
@@ -116,7 +116,8 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
         grid: ``(on, intensity, half_width, sx, cy, fh)``: draw the 1 m floor grid, the lines'
             sand intensity and half width (m), and for the pixel footprints ``|sin yaw| / f``,
             ``|cos yaw| / f`` (1/px) and ``f h_cam`` (px m).
-        sky_idx: (ch,) colour-table row of the sky per bottom-up row; lut: (N, 3) uint8 RGB.
+        sky_idx: (ch,) colour-table row of the sky per bottom-up row; lut: (N, 3) uint8 RGB,
+            N <= 2^15 (indices are kept as int16).
     """
     cam_x, cam_y, cam_xF, cam_yF, A, B = pose
     col_lo, col_hi, row_lo, row_hi = bounds
@@ -134,7 +135,7 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
     last = np.empty(ch + 1, np.int32)  # per key: the last sample with that key (-1: none)
     hits = np.empty(ch, np.int32)  # per bottom-up row: its first sample (n = none: sky)
     floor = np.zeros(n + 1, np.bool_)  # per sample marched in this column: its cell is floor
-    colour = np.empty((canvas.shape[1], ch), np.int32)  # [column, bottom-up row]: colour-table row
+    colour = np.empty((ch, canvas.shape[1]), np.int16)  # [row, column]: colour-table row (< 2^15)
     for col in range(col_lo, col_hi):
         a, b = A[col], B[col]
         j_lo, j_hi = row_lo[col], row_hi[col]
@@ -220,15 +221,15 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
                 ri = (np.int32(elev * rock_scale) & rock_mask) * rock_n + along + rock_lvl[hl]
                 val = np.float32(rock_tex[ri]) * s_hit
                 idx = np.int32(min(max(val, _F0), MAX_INTENSITY)) + rock_off[hl]
-            colour[col, j] = idx
+            colour[ch - 1 - j, col] = idx
             if need_depth:
                 zbuf[ch - 1 - j, col] = depth
-    # 3. colours from the table, row by row (contiguous writes into the row-major canvas)
+    # 3. colours from the table, row by row (contiguous reads and writes)
     for row in range(ch):
         j = ch - 1 - row
         for col in range(col_lo, col_hi):
             if row_lo[col] <= j < row_hi[col]:
-                idx = colour[col, j]
+                idx = colour[row, col]
                 canvas[row, col, 0] = lut[idx, 0]
                 canvas[row, col, 1] = lut[idx, 1]
                 canvas[row, col, 2] = lut[idx, 2]
