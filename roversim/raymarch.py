@@ -32,7 +32,8 @@ on every side, row 0 at the top; world metres,
 1 map px = 1 m. ``cache=True``: compiled once per machine into ``__pycache__`` beside this file
 (or ``NUMBA_CACHE_DIR``); later imports load the machine code. ``error_model="numpy"``: no
 division here can be by zero (every divisor is a positive length or depth), so the checks that
-would raise ZeroDivisionError are left out (~8 % faster).
+would raise ZeroDivisionError are left out (~8 % faster); see ``_FAST`` for the fast-math
+flags (~6 %).
 """
 
 from __future__ import annotations
@@ -51,11 +52,15 @@ GRID_PHASE = np.float32(0.5)
 MAX_INTENSITY = np.float32(255.0)
 #: sphere-trace the floor only while a step skips at least this many samples (a step costs a log)
 MIN_SKIP = 8
+#: LLVM fast-math flags that cannot change a result here: no value is ever NaN ("nnan") and
+#: the sign of a zero never matters ("nsz": it is only clamped, truncated or multiplied). No
+#: contraction into FMAs and no reassociation, which would change float32 roundings.
+_FAST = {"nnan", "nsz"}
 _F0 = np.float32(0.0)
 _F2 = np.float32(2.0)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def _bilinear(quads: np.ndarray, width: int, scale: np.float32, wx: np.float32, wy: np.float32) -> np.float32:
     """Bilinear lookup of a square field ``width`` cells wide, ``scale`` cells per metre, at the
     world point (wx, wy) (m); cell centres at (k + 0.5) / scale, clamped to the field. ``quads``
@@ -74,7 +79,7 @@ def _bilinear(quads: np.ndarray, width: int, scale: np.float32, wx: np.float32, 
     return top + fy * (bot - top)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def _line_cover(w: np.float32, half_footprint: np.float32, half_width: np.float32) -> np.float32:
     """Box-filter coverage (0..1) of the grid line nearest to world coordinate ``w`` (m): the
     overlap of the pixel footprint ``w -+ half_footprint`` with the line ``-+ half_width``."""
@@ -83,7 +88,7 @@ def _line_cover(w: np.float32, half_footprint: np.float32, half_width: np.float3
     return max(overlap, _F0) / (_F2 * half_footprint)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, pose: tuple,
                         bounds: tuple, march: tuple, rows: tuple, terrain: tuple, rock: tuple,
                         sand: tuple, grid: tuple, sky_idx: np.ndarray, lut: np.ndarray) -> None:
