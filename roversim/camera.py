@@ -57,7 +57,7 @@ from typing import ClassVar, Iterable, Sequence
 import cv2
 import numpy as np
 
-from roversim.raymarch import render_level_canvas
+from roversim.raymarch import render_level_canvas, tilt_bounds
 from roversim.world import World
 
 log = logging.getLogger(__name__)
@@ -456,7 +456,6 @@ class Renderer:
         cw, ch, m = self._cw, self._ch, self.MARGIN
         if len(self._lut) > np.iinfo(np.int16).max + 1:  # the kernel keeps colour indices as int16
             raise ValueError(f"colour table too large for the kernel: {len(self._lut)} rows (FOG_LEVELS?)")
-        self._col_f = np.arange(cw, dtype=float)
         self._full_bounds = (0, cw, np.zeros(cw, np.int64), np.full(cw, ch, np.int64))
         self._crop_lo = np.full(cw, m, np.int64)  # the level frame: canvas rows m .. m + height - 1
         self._crop_hi = np.full(cw, ch - m, np.int64)
@@ -532,18 +531,7 @@ class Renderer:
         if hom is None:
             return m, m + cam.width, self._crop_lo, self._crop_hi
         inv = np.linalg.inv(hom)  # (a rotation's inverse would do, but this stays exact for any hom)
-        w1, h1 = cam.width - 1, cam.height - 1
-        corners = inv @ np.array([[0.0, w1, 0.0, w1], [0.0, 0.0, h1, h1], [1.0, 1.0, 1.0, 1.0]])
-        (xtl, xtr, xbl, xbr), (ytl, ytr, ybl, ybr) = corners[:2] / corners[2]
-        pad = self.WARP_PAD
-        col_lo = max(int(math.floor(min(xtl, xbl))) - pad, 0)
-        col_hi = min(int(math.ceil(max(xtr, xbr))) + pad + 1, cw)
-        u = self._col_f
-        y_top = ytl + (u - xtl) * ((ytr - ytl) / (xtr - xtl))  # top-down canvas rows
-        y_bot = ybl + (u - xbl) * ((ybr - ybl) / (xbr - xbl))
-        y0 = np.clip(np.floor(y_top) - pad, 0, ch - 1).astype(np.int64)
-        y1 = np.clip(np.ceil(y_bot) + pad, 0, ch - 1).astype(np.int64)
-        return col_lo, col_hi, ch - 1 - y1, ch - y0
+        return tilt_bounds(inv, cam.width, cam.height, cw, ch, self.WARP_PAD)
 
     def render_jpeg(self, x: float, y: float, yaw_deg: float, pitch_deg: float = 0.0, roll_deg: float = 0.0,
                     samples: Iterable[tuple[float, float, float]] = ()) -> bytes:

@@ -41,7 +41,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["render_level_canvas", "MIN_SKIP"]
+__all__ = ["render_level_canvas", "tilt_bounds", "MIN_SKIP"]
 
 #: the wall texture's along-wall axis: world direction (0.8, 0.6)
 ALONG_X = np.float32(0.8)
@@ -58,6 +58,39 @@ MIN_SKIP = 8
 _FAST = {"nnan", "nsz"}
 _F0 = np.float32(0.0)
 _F2 = np.float32(2.0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def tilt_bounds(inv: np.ndarray, width: int, height: int, cw: int, ch: int, pad: int) -> tuple:
+    """The canvas pixels a tilted frame reads, as ``render_level_canvas`` bounds.
+
+    ``inv`` (3x3) maps output pixels (width x height) to level-canvas pixels (cw x ch). The
+    output rectangle maps to a convex quadrilateral; per canvas column the rows between the
+    images of the output's top and bottom edges (straight lines: a homography keeps lines),
+    widened by ``pad`` px for the bilinear taps, clipped to the canvas. Returns ``(col_lo,
+    col_hi, row_lo, row_hi)``: columns, then bottom-up rows per column, half-open.
+    """
+    w1, h1 = float(width - 1), float(height - 1)
+    xs = np.empty(4)
+    ys = np.empty(4)
+    for k, (u, v) in enumerate(((0.0, 0.0), (w1, 0.0), (0.0, h1), (w1, h1))):  # tl, tr, bl, br
+        d = inv[2, 0] * u + inv[2, 1] * v + inv[2, 2]
+        xs[k] = (inv[0, 0] * u + inv[0, 1] * v + inv[0, 2]) / d
+        ys[k] = (inv[1, 0] * u + inv[1, 1] * v + inv[1, 2]) / d
+    col_lo = max(int(np.floor(min(xs[0], xs[2]))) - pad, 0)
+    col_hi = min(int(np.ceil(max(xs[1], xs[3]))) + pad + 1, cw)
+    slope_top = (ys[1] - ys[0]) / (xs[1] - xs[0])
+    slope_bot = (ys[3] - ys[2]) / (xs[3] - xs[2])
+    row_lo = np.empty(cw, np.int64)
+    row_hi = np.empty(cw, np.int64)
+    for c in range(cw):
+        y_top = ys[0] + (c - xs[0]) * slope_top  # top-down canvas rows
+        y_bot = ys[2] + (c - xs[2]) * slope_bot
+        y0 = min(max(int(np.floor(y_top)) - pad, 0), ch - 1)
+        y1 = min(max(int(np.ceil(y_bot)) + pad, 0), ch - 1)
+        row_lo[c] = ch - 1 - y1
+        row_hi[c] = ch - y0
+    return col_lo, col_hi, row_lo, row_hi
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
