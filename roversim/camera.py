@@ -243,8 +243,11 @@ class Renderer:
         grid: draw the simulator's 1 m floor grid (``Grid_v2``: dark 1 cm lines at
             x, y = 0.5 + k metres, [us] 6) on the floor.
 
-    Not thread-safe (a scratch buffer is reused between frames): use one Renderer per thread.
-    Set-up takes ~0.4-0.7 s (fields at 0.125 m over the whole world, textures).
+    ``render`` only reads the renderer's tables and the compiled kernel releases the GIL, so
+    threads may share a Renderer; ``_render_level_numpy`` (the test reference) reuses a scratch
+    buffer and is not thread-safe. Set-up takes ~0.6-1 s (fields at 0.125 m over the whole
+    world, textures, loading the cached kernel); the first Renderer on a machine also compiles
+    the kernel once (~10 s, then cached in ``roversim/__pycache__``).
     """
 
     FINE: ClassVar[int] = 8  # height-field resampling (cells per metre)
@@ -456,6 +459,8 @@ class Renderer:
         cw, ch, m = self._cw, self._ch, self.MARGIN
         if len(self._lut) > np.iinfo(np.int16).max + 1:  # the kernel keeps colour indices as int16
             raise ValueError(f"colour table too large for the kernel: {len(self._lut)} rows (FOG_LEVELS?)")
+        lut = self._lut.astype(np.uint32)
+        self._lut32 = lut[:, 0] | (lut[:, 1] << 8) | (lut[:, 2] << 16)  # one load per pixel
         self._full_bounds = (0, cw, np.zeros(cw, np.int64), np.full(cw, ch, np.int64))
         self._crop_lo = np.full(cw, m, np.int64)  # the level frame: canvas rows m .. m + height - 1
         self._crop_hi = np.full(cw, ch - m, np.int64)
@@ -565,7 +570,7 @@ class Renderer:
         zbuf = np.empty((self._ch, self._cw) if need_depth else (1, 1), np.float32)
         render_level_canvas(canvas, zbuf, need_depth, pose, self._full_bounds if bounds is None else bounds,
                             self._march, self._rows, self._terrain, self._rock, self._sand, grid, self._sky_idx,
-                            self._lut)
+                            self._lut32)
         return canvas, (zbuf if need_depth else None)
 
     def _render_level_numpy(self, x: float, y: float, yaw_deg: float,

@@ -156,8 +156,8 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
         grid: ``(on, intensity, half_width, sx, cy, fh)``: draw the 1 m floor grid, the lines'
             sand intensity and half width (m), and for the pixel footprints ``|sin yaw| / f``,
             ``|cos yaw| / f`` (1/px) and ``f h_cam`` (px m).
-        sky_idx: (ch,) colour-table row of the sky per bottom-up row; lut: (N, 3) uint8 RGB,
-            N <= 2^15 (indices are kept as int16).
+        sky_idx: (ch,) colour-table row of the sky per bottom-up row; lut: (N,) uint32 colour
+            table, RGB packed as ``R | G << 8 | B << 16``, N <= 2^15 (indices are kept as int16).
     """
     cam_x, cam_y, cam_xF, cam_yF, A, B = pose
     col_lo, col_hi, row_lo, row_hi = bounds
@@ -269,7 +269,7 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
         j = ch - 1 - row
         for col in range(col_lo, col_hi):
             if row_lo[col] <= j < row_hi[col]:
-                idx = colour[row, col]
-                canvas[row, col, 0] = lut[idx, 0]
-                canvas[row, col, 1] = lut[idx, 1]
-                canvas[row, col, 2] = lut[idx, 2]
+                rgb = lut[colour[row, col]]  # one load: 0x00BBGGRR
+                canvas[row, col, 0] = rgb & 0xFF
+                canvas[row, col, 1] = (rgb >> 8) & 0xFF
+                canvas[row, col, 2] = rgb >> 16
