@@ -15,10 +15,13 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Iterable
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:  # the camera (and its compiled kernel) is only needed to render
+    from roversim.camera import Renderer
 
 __all__ = ["LoggedFrame", "read_robot_log", "load_real_frame", "render_logged", "mask_iou"]
 
@@ -72,7 +75,7 @@ def load_real_frame(frame: LoggedFrame) -> np.ndarray:
     return np.ascontiguousarray(bgr[..., ::-1])
 
 
-def render_logged(renderer, frame: LoggedFrame,  # type: ignore[no-untyped-def]
+def render_logged(renderer: "Renderer", frame: LoggedFrame,
                   samples: Iterable[tuple[float, float, float]] = (), jpeg: bool = True) -> np.ndarray:
     """``renderer``'s frame (RGB uint8) at the logged pose of ``frame``, with the simulator's
     sign conventions (the renderer gets ``-roll``). With ``jpeg`` (default) the frame goes
