@@ -454,8 +454,8 @@ class Renderer:
 
     def _build_kernel_args(self) -> None:
         """Pack the tables for ``roversim.raymarch.render_level_canvas`` (documented there) and
-        run it once, so that compiling (first use on a machine) or loading the cached machine
-        code happens here, not in the first frame."""
+        run it (and ``tilt_bounds``) once, so that compiling (first use on a machine) or loading
+        the cached machine code happens here, not in the first frame."""
         cw, ch, m = self._cw, self._ch, self.MARGIN
         if len(self._lut) > np.iinfo(np.int16).max + 1:  # the kernel keeps colour indices as int16
             raise ValueError(f"colour table too large for the kernel: {len(self._lut)} rows (FOG_LEVELS?)")
@@ -487,7 +487,7 @@ class Renderer:
         self._grid_static = (bool(self.grid), np.float32(self.GRID_LINE_INTENSITY),
                              np.float32(self.GRID_LINE_WIDTH / 2))
         x, y = self.world.start_pos
-        self._render_level(x, y, 0.0, need_depth=True)
+        self._render_level(x, y, 0.0, need_depth=True, bounds=self._bounds(self._homography(0.5, 0.5)))
 
     # ---------------------------------------------------------------- render
     def render(self, x: float, y: float, yaw_deg: float, pitch_deg: float = 0.0, roll_deg: float = 0.0,
