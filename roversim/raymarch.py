@@ -24,12 +24,13 @@ same order, but column by column and only as far as each column needs:
   (height 0) without reading them; their keys are tabulated (``floor_key``, ``floor_last``).
 * Rows below the horizon whose first sample is floor (or sky) show the floor, placed
   analytically at depth ``h_cam / -t_j``; rows whose first sample is a wall cell get the
-  wall's shade and texture there; rows above every sample are sky.
+  wall's shade and texture there; rows above every sample are sky. "Floor" is the march's own
+  test of the sample's cell; the NumPy reference looks the cell up again from the depth in
+  metres, which can only differ for a point within float32 rounding of a cell edge.
 
 Pixels are shaded column by column into colour-table indices (int16), then the colours are
 written row by row into the canvas. Canvas frame: the level camera's image ``MARGIN`` px larger
-on every side, row 0 at the top; world metres,
-1 map px = 1 m. ``cache=True``: compiled once per machine into ``__pycache__`` beside this file
+on every side, row 0 at the top; world metres, 1 map px = 1 m. ``cache=True``: compiled once per machine into ``__pycache__`` beside this file
 (or ``NUMBA_CACHE_DIR``); later imports load the machine code. ``error_model="numpy"``: no
 division here can be by zero (every divisor is a positive length or depth), so the checks that
 would raise ZeroDivisionError are left out (~8 % faster); see ``_FAST`` for the fast-math
