@@ -45,13 +45,15 @@ from supporting_functions import (DEFAULT_GROUND_TRUTH, MapStats, RecordingWrite
                                   load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)
+from server_guard import (MAX_MESSAGE_BYTES, OriginGuard, UndecodableMessage,
+                          guarded_packet_class, harden_eventlet_websocket)
 
 log = logging.getLogger("rover_drive")
 # The issue asks for eventlet (as the starter used); its import-time
 # deprecation notice is not news to our users.
 warnings.filterwarnings("ignore", message=r"\s*Eventlet is deprecated")
 
-DEFAULT_HOST = "0.0.0.0"
+DEFAULT_HOST = "127.0.0.1"  # loopback: nobody else drives the rover
 DEFAULT_PORT = 4567
 
 
@@ -122,7 +124,29 @@ try:
         Engine.IO PING (an EIO 3 habit) instead of answering PONG; the Unity
         client never times out on that (it compares seconds with 60000), and
         it does answer the server's pings, which keep the connection alive.
+
+        A message that is not a usable Socket.IO packet (see
+        ``server_guard.guarded_packet_class``) is passed to
+        ``on_undecodable(sid, message, exc)`` so that it can be answered:
+        the simulator waits for an answer to every telemetry it sends.
         """
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.packet_class = guarded_packet_class(self.packet_class)
+            self.on_undecodable = None
+
+        def _handle_eio_message(self, eio_sid, data):
+            try:
+                if not data and eio_sid not in self._binary_packet:  # never decoded
+                    raise UndecodableMessage("empty message")
+                return super()._handle_eio_message(eio_sid, data)
+            except UndecodableMessage as exc:
+                sid = self.manager.sid_from_eio_sid(eio_sid, "/")
+                if self.on_undecodable is not None and sid is not None:
+                    self.on_undecodable(sid, data, exc)
+                else:
+                    log.warning("undecodable message from %s ignored: %s", eio_sid, exc)
 
         def _handle_eio_connect(self, eio_sid, environ):
             result = super()._handle_eio_connect(eio_sid, environ)
@@ -399,9 +423,15 @@ class RoverServer:
         self.recorder = (RecordingWriter(image_folder, image_subdir="", prefix="")
                          if image_folder is not None else None)
         speed_up_eventlet_websocket()
+        harden_eventlet_websocket()
+        # cors_allowed_origins=None: engineio's own same-origin check, behind
+        # OriginGuard's stricter one (no Origin, or this server's own).
         self.sio = make_socketio_server(async_mode="eventlet", async_handlers=False,
-                                        cors_allowed_origins="*")
-        self.app = socketio.WSGIApp(self.sio, Flask(__name__))
+                                        cors_allowed_origins=None,
+                                        max_http_buffer_size=MAX_MESSAGE_BYTES)
+        self.app = OriginGuard(socketio.WSGIApp(self.sio, Flask(__name__)))
+        if hasattr(self.sio, "on_undecodable"):
+            self.sio.on_undecodable = self.on_undecodable
         self.sio.on("connect", self.on_connect)
         self.sio.on("disconnect", self.on_disconnect)
         self.sio.on("telemetry", self.on_telemetry)
@@ -435,13 +465,28 @@ class RoverServer:
                  autopilot.frames, autopilot.bad_frames, json.dumps(autopilot.summary()))
         self._snapshot(autopilot)
 
-    def on_telemetry(self, sid, data=None):
+    def _driving(self, sid) -> Autopilot:
+        """The connection's autopilot, named when it starts driving."""
         autopilot = self.autopilots.get(sid)
         if autopilot is None:  # cannot happen with CompatServer; be safe anyway
             autopilot = self.autopilots[sid] = self.autopilot_cls.create(self.ground_truth)
         if autopilot.frames == 0:  # rovers are named in the order they start driving
             self.rovers += 1
             autopilot.name = "rover" if self.rovers == 1 else f"rover{self.rovers}"
+        return autopilot
+
+    def on_undecodable(self, sid, message, exc) -> None:
+        """Answer a message that is not a Socket.IO event with a safe command."""
+        autopilot = self._driving(sid)
+        autopilot.frames += 1
+        autopilot.bad_frames += 1
+        log.warning("%s: undecodable message of %d %s (frame %d), answered with a safe "
+                    "command: %s", autopilot.name, len(message),
+                    "characters" if isinstance(message, str) else "bytes", autopilot.frames, exc)
+        self.sio.emit(*autopilot.safe_command(), room=sid)
+
+    def on_telemetry(self, sid, data=None):
+        autopilot = self._driving(sid)
         event, payload = autopilot.step(data)
         self.sio.emit(event, payload, room=sid)
         if self.recorder is not None and event == "data" and autopilot.telemetry is not None:
@@ -545,8 +590,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="save every camera frame here (as the Udacity starter does) "
                              "plus robot_log.csv in the training-mode format, for replay.py")
     parser.add_argument("--host", default=DEFAULT_HOST,
-                        help="address to listen on (default: %(default)s, all interfaces; "
-                             "the simulator connects to 127.0.0.1)")
+                        help="address to listen on (default: %(default)s, loopback only: "
+                             "the simulator on this machine connects there and nobody else "
+                             "can). To drive a simulator on another machine use --host "
+                             "0.0.0.0 (all interfaces): anyone who can reach the port can "
+                             "then drive the rover")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT,
                         help="TCP port (default: %(default)s, the simulator's)")
     parser.add_argument("--ground-truth", type=Path, default=DEFAULT_GROUND_TRUTH,

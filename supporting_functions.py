@@ -33,6 +33,8 @@ from typing import Iterator, Sequence
 import cv2
 import numpy as np
 
+from telemetry_limits import check_coordinates, check_field_size, image_dimensions, short_repr
+
 WORLD_SIZE = 200  # world map side, cells of 1 m
 IMAGE_SHAPE = (160, 320, 3)  # camera frame rows, columns, RGB
 REPO_DIR = Path(__file__).resolve().parent
@@ -242,6 +244,11 @@ def decode_image(b64: str) -> tuple[np.ndarray, bytes]:
         raise ValueError(f"image is not base64 ({exc})") from None
     if not raw:
         raise ValueError("image is empty after base64 decoding")
+    size = image_dimensions(raw)  # checked before decoding: no giant allocation
+    if size is None:
+        raise ValueError(f"image is not a JPEG/PNG ({len(raw)} bytes)")
+    if size != IMAGE_SHAPE[1::-1]:
+        raise ValueError(f"image is {size[0]}x{size[1]}, expected 320x160")
     try:
         bgr = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
     except cv2.error:
@@ -271,10 +278,13 @@ def parse_telemetry(data: object, decoded: tuple[str, np.ndarray, bytes] | None 
             problems.append(f"{key}: missing")
             return
         try:
+            check_field_size(key, data[key])
             value = parse(data[key])
         except Exception as exc:  # any malformed value is a problem to report
-            shown = repr(data[key]) if key != "image" else f"<{len(str(data[key]))} chars>"
-            problems.append(f"{key}: {exc} (got {shown[:60]})")
+            raw = data[key]
+            shown = (short_repr(raw) if key != "image" or not isinstance(raw, str)
+                     else f"<{len(raw)} chars>")
+            problems.append(f"{key}: {short_repr(str(exc))[1:-1]} (got {shown[:60]})")
             return
         values[key] = value
 
@@ -290,6 +300,7 @@ def parse_telemetry(data: object, decoded: tuple[str, np.ndarray, bytes] | None 
         xy = parse_number_list(text, 4)
         if len(xy) != 2 or not all(map(math.isfinite, xy)):
             raise ValueError("expected two finite numbers")
+        check_coordinates(xy)
         return xy[0], xy[1]
 
     def count(text: str) -> int:
