@@ -196,6 +196,8 @@ def parse_number_list(text: str, decimals: int) -> list[float]:
         return []
     if ";" in s:
         parts = s.split(";")
+    elif (formatted := _split_formatted(s, decimals)) is not None:
+        parts = formatted  # e.g. one de-DE "1.234,56", or en-US "1,234.5000,2.0000"
     elif "," in s and "." not in s and re.fullmatch(
             r"-?\d+,\d{%d}(,-?\d+,\d{%d})*" % (decimals, decimals), s):
         # comma-decimal culture AND ',' between values
@@ -204,6 +206,25 @@ def parse_number_list(text: str, decimals: int) -> list[float]:
     else:
         parts = s.split(",")
     return [parse_float(p, decimals) for p in parts]
+
+
+def _formatted_number(group: str, decimal: str, decimals: int) -> str:
+    return r"-?\d{1,3}(?:%s\d{3})*%s\d{%d}" % (group, re.escape(decimal), decimals)
+
+
+def _split_formatted(s: str, decimals: int) -> list[str] | None:
+    """Split a ','-separated list of .NET ``N<decimals>`` numbers, or None.
+
+    Tried in each culture the simulator may run under (en-US, de-DE, fr-FR
+    groups); used only when exactly one reading matches the whole text, so
+    group separators can no longer be taken for list separators.
+    """
+    readings = []
+    for group, decimal in ((",", "."), (r"\.", ","), ("[ \u00a0\u202f]", ",")):
+        number = _formatted_number(group, decimal, decimals)
+        if re.fullmatch(r"%s(?:,%s)*" % (number, number), s):
+            readings.append([m.group(0) for m in re.finditer(r"(?:^|(?<=,))" + number + r"(?=,|$)", s)])
+    return readings[0] if len(readings) == 1 else None
 
 
 def _parse_flag(text: str) -> bool:

@@ -29,3 +29,19 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+# Property-based tests (hypothesis): modest example counts so that the suite stays fast on 2
+# cores; no deadline (the machine is shared: a slow example is not a failure). Select another
+# profile with HYPOTHESIS_PROFILE=thorough for a longer search.
+try:
+    from hypothesis import HealthCheck, settings
+except ImportError:  # only tests/test_properties.py needs it
+    pass
+else:
+    settings.register_profile("ci", max_examples=40, deadline=None,
+                              suppress_health_check=[HealthCheck.too_slow])
+    settings.register_profile("thorough", max_examples=1000, deadline=None,
+                              suppress_health_check=[HealthCheck.too_slow])
+    import os as _os
+    settings.load_profile(_os.environ.get("HYPOTHESIS_PROFILE", "ci"))
