@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import io
 import json
 import logging
 import math
@@ -45,6 +46,7 @@ from supporting_functions import (DEFAULT_GROUND_TRUTH, MapStats, RecordingWrite
                                   load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)
+from write_errors import WriteErrors
 from server_guard import (MAX_MESSAGE_BYTES, OriginGuard, UndecodableMessage,
                           guarded_packet_class, harden_eventlet_websocket)
 
@@ -345,10 +347,21 @@ class Autopilot:
                 "position": list(Rover.pos) if Rover.pos else None}
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _atomic_write(path: Path, write) -> None:
-    """Write via a temporary file in the same folder, then rename over ``path``."""
+    """Write via a temporary file in the same folder, then rename over ``path``.
+
+    The file gets the mode a plain ``open()`` would give (0666 minus the
+    umask), not the temporary file's 0600.
+    """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
@@ -373,7 +386,11 @@ def save_snapshot(autopilot: Autopilot, directory: Path, prefix: str = "") -> Pa
         raise RuntimeError("PNG encoding failed")
     png_path = directory / f"{prefix}map.png"
     _atomic_write(png_path, lambda f: f.write(png.tobytes()))
-    _atomic_write(directory / f"{prefix}worldmap.npy", lambda f: np.save(f, autopilot.rover.worldmap))
+    # Saved to memory first: np.save straight to a file reports a full disk as an
+    # OSError without errno ("... requested and ... written"), not as ENOSPC.
+    npy = io.BytesIO()
+    np.save(npy, autopilot.rover.worldmap)
+    _atomic_write(directory / f"{prefix}worldmap.npy", lambda f: f.write(npy.getbuffer()))
     summary = json.dumps(autopilot.summary(), indent=2).encode()
     _atomic_write(directory / f"{prefix}stats.json", lambda f: f.write(summary))
     return png_path
@@ -422,6 +439,8 @@ class RoverServer:
         self.rovers = 0  # connections that sent telemetry
         self.recorder = (RecordingWriter(image_folder, image_subdir="", prefix="")
                          if image_folder is not None else None)
+        self.snapshot_errors = WriteErrors("snapshot")
+        self.record_errors = WriteErrors("camera frame")
         speed_up_eventlet_websocket()
         harden_eventlet_websocket()
         # cors_allowed_origins=None: engineio's own same-origin check, behind
@@ -506,7 +525,9 @@ class RoverServer:
                                 Rover.brake, Rover.vel, Rover.pos[0], Rover.pos[1],
                                 Rover.pitch, Rover.yaw, Rover.roll)
         except OSError as exc:
-            log.error("cannot save the camera frame: %s", exc)
+            self.record_errors.failed(exc, self.recorder.folder)
+        else:
+            self.record_errors.succeeded(self.recorder.folder)
 
     def _snapshot(self, autopilot: Autopilot) -> None:
         if not self.snapshots or autopilot.rover.pos is None:
@@ -514,9 +535,11 @@ class RoverServer:
         prefix = "" if autopilot.name == "rover" else f"{autopilot.name}_"
         try:
             path = save_snapshot(autopilot, self.snapshots, prefix)
+        except Exception as exc:  # a full disk, an unwritable folder, ...: driving goes on
+            self.snapshot_errors.failed(exc, self.snapshots)
+        else:
             log.debug("snapshot written: %s", path)
-        except OSError as exc:
-            log.error("cannot write snapshot to %s: %s", self.snapshots, exc)
+            self.snapshot_errors.succeeded(self.snapshots)
 
     def _snapshot_loop(self) -> None:
         while True:
@@ -667,9 +690,16 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         log.error("%s", exc)
         return 2
-    server = RoverServer(ground_truth, image_folder=args.image_folder,
-                         snapshots=args.snapshots, snapshot_every=args.snapshot_every,
-                         autopilot=args.autopilot)
+    try:
+        server = RoverServer(ground_truth, image_folder=args.image_folder,
+                             snapshots=args.snapshots, snapshot_every=args.snapshot_every,
+                             autopilot=args.autopilot)
+    except OSError as exc:  # the recording folder: found now, not mid-mission
+        if args.image_folder is not None:
+            log.error("cannot record into %s: %s", args.image_folder, exc)
+        else:
+            log.error("cannot start the server: %s", exc)
+        return 2
     try:
         sock = server.listen(args.host, args.port)
     except OSError as exc:
