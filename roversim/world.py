@@ -1,6 +1,6 @@
 """The rover's world: a 200 m x 200 m ground-truth map plus a height field.
 
-Frames and units (same as the Udacity simulator, see ``docs/unity-simulator.md`` section 6):
+Frames and units (same as the Udacity simulator, see ``../shared/docs/unity-simulator.md`` section 6):
 
 * World coordinates are metres, 1 map pixel = 1 m. ``x`` is the telemetry ``position[0]``
   (Unity x), ``y`` is ``position[1]`` (Unity z). Arrays are indexed ``map[row=y, col=x]``:
@@ -10,7 +10,7 @@ Frames and units (same as the Udacity simulator, see ``docs/unity-simulator.md``
   are walls/mountains or obstacle rocks ("boulders") standing on the floor.
 * ``height`` is metres above the floor: 0 on navigable cells, 0.5-2 m on boulders, and
   ~2-40 m on walls, rising with the distance from the floor (the real terrain peaks at
-  ~38.7 m, unity-simulator.md section 6).
+  ~38.7 m, ../shared/docs/unity-simulator.md section 6).
 
 ``World.generate(seed)`` builds the project's own world (an open centre with narrow branching
 canyons, like the real map); ``World.from_map_bw(path)`` loads any Udacity-format ground truth.
@@ -37,7 +37,7 @@ __all__ = ["World", "DEFAULT_SEED", "UDACITY_START_POS", "UDACITY_TRAINING_YAW"]
 #: Seed of the project's default world (``World.default()``).
 DEFAULT_SEED = 7
 
-#: Start pose of the real simulator (unity-simulator.md section 6; = robot_log.csv row 1).
+#: Start pose of the real simulator (../shared/docs/unity-simulator.md section 6; = robot_log.csv row 1).
 UDACITY_START_POS = (99.67, 85.589)
 #: Yaw in training mode; autonomous mode draws a random yaw (Menu.OnModeSelect).
 UDACITY_TRAINING_YAW = 56.83
