@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from perception import perception_step, perspect_transform
+from ground_truth_check import check_recording, default_ground_truth_path, misfit_message
 from supporting_functions import (DEFAULT_GROUND_TRUTH, RoverState, VideoWriter,
                                   compose_video_frame, iter_recording_images, load_ground_truth,
                                   map_statistics, map_view, read_recording, tune_malloc)
@@ -96,7 +97,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("dataset", type=Path, help="folder holding robot_log.csv and IMG/")
     parser.add_argument("--ground-truth", type=Path, default=None,
                         help="map_bw.png to score against (default: the recording's own "
-                             "map_bw.png if it has one, else %s)" % DEFAULT_GROUND_TRUTH)
+                             "map_bw.png if it has one, else $ROVER_GROUND_TRUTH if set, else "
+                             "%s); a ground truth that does not fit the recorded poses is "
+                             "reported" % DEFAULT_GROUND_TRUTH)
     parser.add_argument("--samples", type=Path, default=None,
                         help="JSON list of [x, y] sample positions for 'rocks located' "
                              "(default: the recording's samples.json, if any)")
@@ -116,10 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     truth_path = args.ground_truth
     if truth_path is None:
         own = args.dataset / "map_bw.png"
-        truth_path = own if own.is_file() else DEFAULT_GROUND_TRUTH
+        truth_path = own if own.is_file() else default_ground_truth_path(DEFAULT_GROUND_TRUTH)
     samples_path = args.samples or (args.dataset / "samples.json")
     try:
         ground_truth = load_ground_truth(truth_path)
+        if (misfit := check_recording(args.dataset, ground_truth)) is not None:
+            logging.getLogger("replay").warning("%s", misfit_message(truth_path, misfit))
         samples = load_samples(samples_path) if samples_path.is_file() else None
         report, _ = replay(args.dataset, ground_truth, samples, video=args.video,
                            video_fps=args.video_fps, snapshot=args.snapshot,

@@ -46,6 +46,7 @@ from supporting_functions import (DEFAULT_GROUND_TRUTH, MapStats, RecordingWrite
                                   load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)
+import ground_truth_check
 from write_errors import WriteErrors
 from server_guard import (MAX_MESSAGE_BYTES, OriginGuard, UndecodableMessage,
                           guarded_packet_class, harden_eventlet_websocket)
@@ -425,7 +426,7 @@ class RoverServer:
 
     def __init__(self, ground_truth: np.ndarray, image_folder: Path | None = None,
                  snapshots: Path | None = None, snapshot_every: float | None = None,
-                 autopilot: str = DEFAULT_AUTOPILOT):
+                 autopilot: str = DEFAULT_AUTOPILOT, ground_truth_path: Path | None = None):
         from flask import Flask
         import socketio
 
@@ -439,6 +440,12 @@ class RoverServer:
         self.rovers = 0  # connections that sent telemetry
         self.recorder = (RecordingWriter(image_folder, image_subdir="", prefix="")
                          if image_folder is not None else None)
+        # Whether the ground truth fits the world driven (ground_truth_check.py).
+        self.ground_truth_path = ground_truth_path
+        self.truth_checks: dict[str, ground_truth_check.GroundTruthCheck] = {}
+        self.truth_misfit: str | None = None  # logged once per server
+        if image_folder is not None:  # the recording notes what it is scored against
+            ground_truth_check.write_note(Path(image_folder), ground_truth_path, ground_truth)
         self.snapshot_errors = WriteErrors("snapshot")
         self.record_errors = WriteErrors("camera frame")
         speed_up_eventlet_websocket()
@@ -473,6 +480,7 @@ class RoverServer:
             self._snapshot_task = self.sio.start_background_task(self._snapshot_loop)
 
     def on_disconnect(self, sid, reason=None):
+        self.truth_checks.pop(sid, None)
         autopilot = self.autopilots.pop(sid, None)
         if autopilot is None:
             return
@@ -507,6 +515,7 @@ class RoverServer:
     def on_telemetry(self, sid, data=None):
         autopilot = self._driving(sid)
         event, payload = autopilot.step(data)
+        payload = self._check_ground_truth(sid, autopilot, event, payload)
         self.sio.emit(event, payload, room=sid)
         if self.recorder is not None and event == "data" and autopilot.telemetry is not None:
             self._record(autopilot)
@@ -515,6 +524,30 @@ class RoverServer:
                 self.on_step(autopilot, data, event)
             except Exception:  # an observer must not stall the simulator
                 log.exception("on_step observer failed")
+
+    def _check_ground_truth(self, sid, autopilot: Autopilot, event: str,
+                            payload: dict[str, str]) -> dict[str, str]:
+        """Watch the rover's poses for a ground truth of another world: warn once, mark the inset."""
+        try:
+            check = self.truth_checks.get(sid)
+            if check is None:
+                check = self.truth_checks[sid] = ground_truth_check.GroundTruthCheck(
+                    self.ground_truth)
+            if autopilot.telemetry is not None:
+                reason = check.observe(autopilot.telemetry.pos)
+                if reason is not None and self.truth_misfit is None:
+                    self.truth_misfit = reason
+                    log.warning("%s: %s", autopilot.name, ground_truth_check.misfit_message(
+                        self.ground_truth_path or "in use", reason))
+                    if self.recorder is not None:
+                        ground_truth_check.write_note(self.recorder.folder, self.ground_truth_path,
+                                                      self.ground_truth, misfit=reason)
+            if check.misfit is not None and event == "data" and payload.get("inset_image1"):
+                payload = {**payload,
+                           "inset_image1": ground_truth_check.annotate_inset(payload["inset_image1"])}
+        except Exception:  # a check must not stall the simulator
+            log.exception("ground-truth check failed")
+        return payload
 
     # Recording and snapshots ---------------------------------------------- #
     def _record(self, autopilot: Autopilot) -> None:
@@ -620,10 +653,14 @@ def build_parser() -> argparse.ArgumentParser:
                              "then drive the rover")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT,
                         help="TCP port (default: %(default)s, the simulator's)")
-    parser.add_argument("--ground-truth", type=Path, default=DEFAULT_GROUND_TRUTH,
-                        help="map_bw.png to score mapping against (default: %(default)s; "
-                             "use Udacity's calibration_images/map_bw.png with the Unity "
-                             "simulator)")
+    parser.add_argument("--ground-truth", type=Path,
+                        default=ground_truth_check.default_ground_truth_path(DEFAULT_GROUND_TRUTH),
+                        help="map_bw.png to score mapping against (default: $%s if set, else "
+                             "the project's generated world, calibration_images/map_bw.png; now: %%(default)s). With the "
+                             "Unity simulator use Udacity's calibration_images/map_bw.png, or "
+                             "set it once: export %s=path/to/map_bw.png. A ground truth that "
+                             "does not fit the world driven is reported in the log and in the "
+                             "map inset" % (ground_truth_check.ENV_VAR, ground_truth_check.ENV_VAR))
     parser.add_argument("--snapshots", type=Path, default=None, metavar="DIR",
                         help="write map.png, worldmap.npy and stats.json here (atomically), "
                              "every --snapshot-every seconds and on disconnect/Ctrl-C/SIGTERM")
@@ -693,7 +730,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server = RoverServer(ground_truth, image_folder=args.image_folder,
                              snapshots=args.snapshots, snapshot_every=args.snapshot_every,
-                             autopilot=args.autopilot)
+                             autopilot=args.autopilot, ground_truth_path=args.ground_truth)
     except OSError as exc:  # the recording folder: found now, not mid-mission
         if args.image_folder is not None:
             log.error("cannot record into %s: %s", args.image_folder, exc)
@@ -707,6 +744,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     log.info("autopilot listening on %s:%d; choose Autonomous Mode in the simulator",
              args.host, args.port)
+    log.info("scoring against %s%s", args.ground_truth,
+             " (Udacity's map)" if ground_truth_check.is_udacity_map(ground_truth) else "")
     try:
         server.serve(sock)
     finally:
