@@ -655,12 +655,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help="TCP port (default: %(default)s, the simulator's)")
     parser.add_argument("--ground-truth", type=Path,
                         default=ground_truth_check.default_ground_truth_path(DEFAULT_GROUND_TRUTH),
-                        help="map_bw.png to score mapping against (default: $%s if set, else "
-                             "the project's generated world, calibration_images/map_bw.png; now: %%(default)s). With the "
-                             "Unity simulator use Udacity's calibration_images/map_bw.png, or "
-                             "set it once: export %s=path/to/map_bw.png. A ground truth that "
-                             "does not fit the world driven is reported in the log and in the "
-                             "map inset" % (ground_truth_check.ENV_VAR, ground_truth_check.ENV_VAR))
+                        help="map_bw.png to score mapping against (default: $%s if set, "
+                             "else the project's generated world, calibration_images/map_bw.png;"
+                             " now: %%(default)s). With the Unity simulator use Udacity's "
+                             "calibration_images/map_bw.png, or set it once: export "
+                             "%s=path/to/map_bw.png. A ground truth that does not fit the world "
+                             "driven is reported in the log and in the map inset"
+                             % (ground_truth_check.ENV_VAR, ground_truth_check.ENV_VAR))
     parser.add_argument("--snapshots", type=Path, default=None, metavar="DIR",
                         help="write map.png, worldmap.npy and stats.json here (atomically), "
                              "every --snapshot-every seconds and on disconnect/Ctrl-C/SIGTERM")
