@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import io
 import json
 import logging
 import math
@@ -45,13 +46,17 @@ from supporting_functions import (DEFAULT_GROUND_TRUTH, JpegCache, MapStats, Rec
                                   encode_jpeg_b64, load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)
+import ground_truth_check
+from write_errors import WriteErrors
+from server_guard import (MAX_MESSAGE_BYTES, OriginGuard, UndecodableMessage,
+                          guarded_packet_class, harden_eventlet_websocket)
 
 log = logging.getLogger("rover_drive")
 # The issue asks for eventlet (as the starter used); its import-time
 # deprecation notice is not news to our users.
 warnings.filterwarnings("ignore", message=r"\s*Eventlet is deprecated")
 
-DEFAULT_HOST = "0.0.0.0"
+DEFAULT_HOST = "127.0.0.1"  # loopback: nobody else drives the rover
 DEFAULT_PORT = 4567
 
 
@@ -122,7 +127,29 @@ try:
         Engine.IO PING (an EIO 3 habit) instead of answering PONG; the Unity
         client never times out on that (it compares seconds with 60000), and
         it does answer the server's pings, which keep the connection alive.
+
+        A message that is not a usable Socket.IO packet (see
+        ``server_guard.guarded_packet_class``) is passed to
+        ``on_undecodable(sid, message, exc)`` so that it can be answered:
+        the simulator waits for an answer to every telemetry it sends.
         """
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.packet_class = guarded_packet_class(self.packet_class)
+            self.on_undecodable = None
+
+        def _handle_eio_message(self, eio_sid, data):
+            try:
+                if not data and eio_sid not in self._binary_packet:  # never decoded
+                    raise UndecodableMessage("empty message")
+                return super()._handle_eio_message(eio_sid, data)
+            except UndecodableMessage as exc:
+                sid = self.manager.sid_from_eio_sid(eio_sid, "/")
+                if self.on_undecodable is not None and sid is not None:
+                    self.on_undecodable(sid, data, exc)
+                else:
+                    log.warning("undecodable message from %s ignored: %s", eio_sid, exc)
 
         def _handle_eio_connect(self, eio_sid, environ):
             result = super()._handle_eio_connect(eio_sid, environ)
@@ -374,10 +401,21 @@ class Autopilot:
                 "position": list(Rover.pos) if Rover.pos else None}
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _atomic_write(path: Path, write) -> None:
-    """Write via a temporary file in the same folder, then rename over ``path``."""
+    """Write via a temporary file in the same folder, then rename over ``path``.
+
+    The file gets the mode a plain ``open()`` would give (0666 minus the
+    umask), not the temporary file's 0600.
+    """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
@@ -402,7 +440,11 @@ def save_snapshot(autopilot: Autopilot, directory: Path, prefix: str = "") -> Pa
         raise RuntimeError("PNG encoding failed")
     png_path = directory / f"{prefix}map.png"
     _atomic_write(png_path, lambda f: f.write(png.tobytes()))
-    _atomic_write(directory / f"{prefix}worldmap.npy", lambda f: np.save(f, autopilot.rover.worldmap))
+    # Saved to memory first: np.save straight to a file reports a full disk as an
+    # OSError without errno ("... requested and ... written"), not as ENOSPC.
+    npy = io.BytesIO()
+    np.save(npy, autopilot.rover.worldmap)
+    _atomic_write(directory / f"{prefix}worldmap.npy", lambda f: f.write(npy.getbuffer()))
     summary = json.dumps(autopilot.summary(), indent=2).encode()
     _atomic_write(directory / f"{prefix}stats.json", lambda f: f.write(summary))
     return png_path
@@ -437,7 +479,7 @@ class RoverServer:
 
     def __init__(self, ground_truth: np.ndarray, image_folder: Path | None = None,
                  snapshots: Path | None = None, snapshot_every: float | None = None,
-                 autopilot: str = DEFAULT_AUTOPILOT):
+                 autopilot: str = DEFAULT_AUTOPILOT, ground_truth_path: Path | None = None):
         from flask import Flask
         import socketio
 
@@ -451,10 +493,24 @@ class RoverServer:
         self.rovers = 0  # connections that sent telemetry
         self.recorder = (RecordingWriter(image_folder, image_subdir="", prefix="")
                          if image_folder is not None else None)
+        # Whether the ground truth fits the world driven (ground_truth_check.py).
+        self.ground_truth_path = ground_truth_path
+        self.truth_checks: dict[str, ground_truth_check.GroundTruthCheck] = {}
+        self.truth_misfit: str | None = None  # logged once per server
+        if image_folder is not None:  # the recording notes what it is scored against
+            ground_truth_check.write_note(Path(image_folder), ground_truth_path, ground_truth)
+        self.snapshot_errors = WriteErrors("snapshot")
+        self.record_errors = WriteErrors("camera frame")
         speed_up_eventlet_websocket()
+        harden_eventlet_websocket()
+        # cors_allowed_origins=None: engineio's own same-origin check, behind
+        # OriginGuard's stricter one (no Origin, or this server's own).
         self.sio = make_socketio_server(async_mode="eventlet", async_handlers=False,
-                                        cors_allowed_origins="*")
-        self.app = socketio.WSGIApp(self.sio, Flask(__name__))
+                                        cors_allowed_origins=None,
+                                        max_http_buffer_size=MAX_MESSAGE_BYTES)
+        self.app = OriginGuard(socketio.WSGIApp(self.sio, Flask(__name__)))
+        if hasattr(self.sio, "on_undecodable"):
+            self.sio.on_undecodable = self.on_undecodable
         self.sio.on("connect", self.on_connect)
         self.sio.on("disconnect", self.on_disconnect)
         self.sio.on("telemetry", self.on_telemetry)
@@ -477,6 +533,7 @@ class RoverServer:
             self._snapshot_task = self.sio.start_background_task(self._snapshot_loop)
 
     def on_disconnect(self, sid, reason=None):
+        self.truth_checks.pop(sid, None)
         autopilot = self.autopilots.pop(sid, None)
         if autopilot is None:
             return
@@ -488,14 +545,30 @@ class RoverServer:
                  autopilot.frames, autopilot.bad_frames, json.dumps(autopilot.summary()))
         self._snapshot(autopilot)
 
-    def on_telemetry(self, sid, data=None):
+    def _driving(self, sid) -> Autopilot:
+        """The connection's autopilot, named when it starts driving."""
         autopilot = self.autopilots.get(sid)
         if autopilot is None:  # cannot happen with CompatServer; be safe anyway
             autopilot = self.autopilots[sid] = self.autopilot_cls.create(self.ground_truth)
         if autopilot.frames == 0:  # rovers are named in the order they start driving
             self.rovers += 1
             autopilot.name = "rover" if self.rovers == 1 else f"rover{self.rovers}"
+        return autopilot
+
+    def on_undecodable(self, sid, message, exc) -> None:
+        """Answer a message that is not a Socket.IO event with a safe command."""
+        autopilot = self._driving(sid)
+        autopilot.frames += 1
+        autopilot.bad_frames += 1
+        log.warning("%s: undecodable message of %d %s (frame %d), answered with a safe "
+                    "command: %s", autopilot.name, len(message),
+                    "characters" if isinstance(message, str) else "bytes", autopilot.frames, exc)
+        self.sio.emit(*autopilot.safe_command(), room=sid)
+
+    def on_telemetry(self, sid, data=None):
+        autopilot = self._driving(sid)
         event, payload = autopilot.step(data)
+        payload = self._check_ground_truth(sid, autopilot, event, payload)
         self.sio.emit(event, payload, room=sid)
         if self.recorder is not None and event == "data" and autopilot.telemetry is not None:
             self._record(autopilot)
@@ -504,6 +577,30 @@ class RoverServer:
                 self.on_step(autopilot, data, event)
             except Exception:  # an observer must not stall the simulator
                 log.exception("on_step observer failed")
+
+    def _check_ground_truth(self, sid, autopilot: Autopilot, event: str,
+                            payload: dict[str, str]) -> dict[str, str]:
+        """Watch the rover's poses for a ground truth of another world: warn once, mark the inset."""
+        try:
+            check = self.truth_checks.get(sid)
+            if check is None:
+                check = self.truth_checks[sid] = ground_truth_check.GroundTruthCheck(
+                    self.ground_truth)
+            if autopilot.telemetry is not None:
+                reason = check.observe(autopilot.telemetry.pos)
+                if reason is not None and self.truth_misfit is None:
+                    self.truth_misfit = reason
+                    log.warning("%s: %s", autopilot.name, ground_truth_check.misfit_message(
+                        self.ground_truth_path or "in use", reason))
+                    if self.recorder is not None:
+                        ground_truth_check.write_note(self.recorder.folder, self.ground_truth_path,
+                                                      self.ground_truth, misfit=reason)
+            if check.misfit is not None and event == "data" and payload.get("inset_image1"):
+                payload = {**payload,
+                           "inset_image1": ground_truth_check.annotate_inset(payload["inset_image1"])}
+        except Exception:  # a check must not stall the simulator
+            log.exception("ground-truth check failed")
+        return payload
 
     # Recording and snapshots ---------------------------------------------- #
     def _record(self, autopilot: Autopilot) -> None:
@@ -514,7 +611,9 @@ class RoverServer:
                                 Rover.brake, Rover.vel, Rover.pos[0], Rover.pos[1],
                                 Rover.pitch, Rover.yaw, Rover.roll)
         except OSError as exc:
-            log.error("cannot save the camera frame: %s", exc)
+            self.record_errors.failed(exc, self.recorder.folder)
+        else:
+            self.record_errors.succeeded(self.recorder.folder)
 
     def _snapshot(self, autopilot: Autopilot) -> None:
         if not self.snapshots or autopilot.rover.pos is None:
@@ -522,9 +621,11 @@ class RoverServer:
         prefix = "" if autopilot.name == "rover" else f"{autopilot.name}_"
         try:
             path = save_snapshot(autopilot, self.snapshots, prefix)
+        except Exception as exc:  # a full disk, an unwritable folder, ...: driving goes on
+            self.snapshot_errors.failed(exc, self.snapshots)
+        else:
             log.debug("snapshot written: %s", path)
-        except OSError as exc:
-            log.error("cannot write snapshot to %s: %s", self.snapshots, exc)
+            self.snapshot_errors.succeeded(self.snapshots)
 
     def _snapshot_loop(self) -> None:
         while True:
@@ -598,14 +699,22 @@ def build_parser() -> argparse.ArgumentParser:
                         help="save every camera frame here (as the Udacity starter does) "
                              "plus robot_log.csv in the training-mode format, for replay.py")
     parser.add_argument("--host", default=DEFAULT_HOST,
-                        help="address to listen on (default: %(default)s, all interfaces; "
-                             "the simulator connects to 127.0.0.1)")
+                        help="address to listen on (default: %(default)s, loopback only: "
+                             "the simulator on this machine connects there and nobody else "
+                             "can). To drive a simulator on another machine use --host "
+                             "0.0.0.0 (all interfaces): anyone who can reach the port can "
+                             "then drive the rover")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT,
                         help="TCP port (default: %(default)s, the simulator's)")
-    parser.add_argument("--ground-truth", type=Path, default=DEFAULT_GROUND_TRUTH,
-                        help="map_bw.png to score mapping against (default: %(default)s; "
-                             "use Udacity's calibration_images/map_bw.png with the Unity "
-                             "simulator)")
+    parser.add_argument("--ground-truth", type=Path,
+                        default=ground_truth_check.default_ground_truth_path(DEFAULT_GROUND_TRUTH),
+                        help="map_bw.png to score mapping against (default: $%s if set, "
+                             "else the project's generated world, calibration_images/map_bw.png;"
+                             " now: %%(default)s). With the Unity simulator use Udacity's "
+                             "calibration_images/map_bw.png, or set it once: export "
+                             "%s=path/to/map_bw.png. A ground truth that does not fit the world "
+                             "driven is reported in the log and in the map inset"
+                             % (ground_truth_check.ENV_VAR, ground_truth_check.ENV_VAR))
     parser.add_argument("--snapshots", type=Path, default=None, metavar="DIR",
                         help="write map.png, worldmap.npy and stats.json here (atomically), "
                              "every --snapshot-every seconds and on disconnect/Ctrl-C/SIGTERM")
@@ -672,9 +781,16 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         log.error("%s", exc)
         return 2
-    server = RoverServer(ground_truth, image_folder=args.image_folder,
-                         snapshots=args.snapshots, snapshot_every=args.snapshot_every,
-                         autopilot=args.autopilot)
+    try:
+        server = RoverServer(ground_truth, image_folder=args.image_folder,
+                             snapshots=args.snapshots, snapshot_every=args.snapshot_every,
+                             autopilot=args.autopilot, ground_truth_path=args.ground_truth)
+    except OSError as exc:  # the recording folder: found now, not mid-mission
+        if args.image_folder is not None:
+            log.error("cannot record into %s: %s", args.image_folder, exc)
+        else:
+            log.error("cannot start the server: %s", exc)
+        return 2
     try:
         sock = server.listen(args.host, args.port)
     except OSError as exc:
@@ -682,6 +798,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     log.info("autopilot listening on %s:%d; choose Autonomous Mode in the simulator",
              args.host, args.port)
+    log.info("scoring against %s%s", args.ground_truth,
+             " (Udacity's map)" if ground_truth_check.is_udacity_map(ground_truth) else "")
     try:
         server.serve(sock)
     finally:

@@ -34,6 +34,8 @@ from typing import Iterator, Sequence
 import cv2
 import numpy as np
 
+from telemetry_limits import check_coordinates, check_field_size, image_dimensions, short_repr
+
 WORLD_SIZE = 200  # world map side, cells of 1 m
 IMAGE_SHAPE = (160, 320, 3)  # camera frame rows, columns, RGB
 REPO_DIR = Path(__file__).resolve().parent
@@ -200,6 +202,8 @@ def parse_number_list(text: str, decimals: int) -> list[float]:
         return []
     if ";" in s:
         parts = s.split(";")
+    elif (formatted := _split_formatted(s, decimals)) is not None:
+        parts = formatted  # e.g. one de-DE "1.234,56", or en-US "1,234.5000,2.0000"
     elif "," in s and "." not in s and re.fullmatch(
             r"-?\d+,\d{%d}(,-?\d+,\d{%d})*" % (decimals, decimals), s):
         # comma-decimal culture AND ',' between values
@@ -208,6 +212,25 @@ def parse_number_list(text: str, decimals: int) -> list[float]:
     else:
         parts = s.split(",")
     return [parse_float(p, decimals) for p in parts]
+
+
+def _formatted_number(group: str, decimal: str, decimals: int) -> str:
+    return r"-?\d{1,3}(?:%s\d{3})*%s\d{%d}" % (group, re.escape(decimal), decimals)
+
+
+def _split_formatted(s: str, decimals: int) -> list[str] | None:
+    """Split a ','-separated list of .NET ``N<decimals>`` numbers, or None.
+
+    Tried in each culture the simulator may run under (en-US, de-DE, fr-FR
+    groups); used only when exactly one reading matches the whole text, so
+    group separators can no longer be taken for list separators.
+    """
+    readings = []
+    for group, decimal in ((",", "."), (r"\.", ","), ("[ \u00a0\u202f]", ",")):
+        number = _formatted_number(group, decimal, decimals)
+        if re.fullmatch(r"%s(?:,%s)*" % (number, number), s):
+            readings.append([m.group(0) for m in re.finditer(r"(?:^|(?<=,))" + number + r"(?=,|$)", s)])
+    return readings[0] if len(readings) == 1 else None
 
 
 def _parse_flag(text: str) -> bool:
@@ -252,6 +275,11 @@ def decode_image(b64: str) -> tuple[np.ndarray, bytes]:
         raise ValueError(f"image is not base64 ({exc})") from None
     if not raw:
         raise ValueError("image is empty after base64 decoding")
+    size = image_dimensions(raw)  # checked before decoding: no giant allocation
+    if size is None:
+        raise ValueError(f"image is not a JPEG/PNG ({len(raw)} bytes)")
+    if size != IMAGE_SHAPE[1::-1]:
+        raise ValueError(f"image is {size[0]}x{size[1]}, expected 320x160")
     try:
         img = cv2.imdecode(np.frombuffer(raw, np.uint8), _IMREAD_RGB or cv2.IMREAD_COLOR)
     except cv2.error:
@@ -281,10 +309,13 @@ def parse_telemetry(data: object, decoded: tuple[str, np.ndarray, bytes] | None 
             problems.append(f"{key}: missing")
             return
         try:
+            check_field_size(key, data[key])
             value = parse(data[key])
         except Exception as exc:  # any malformed value is a problem to report
-            shown = repr(data[key]) if key != "image" else f"<{len(str(data[key]))} chars>"
-            problems.append(f"{key}: {exc} (got {shown[:60]})")
+            raw = data[key]
+            shown = (short_repr(raw) if key != "image" or not isinstance(raw, str)
+                     else f"<{len(raw)} chars>")
+            problems.append(f"{key}: {short_repr(str(exc))[1:-1]} (got {shown[:60]})")
             return
         values[key] = value
 
@@ -300,6 +331,7 @@ def parse_telemetry(data: object, decoded: tuple[str, np.ndarray, bytes] | None 
         xy = parse_number_list(text, 4)
         if len(xy) != 2 or not all(map(math.isfinite, xy)):
             raise ValueError("expected two finite numbers")
+        check_coordinates(xy)
         return xy[0], xy[1]
 
     def count(text: str) -> int:
