@@ -536,6 +536,15 @@ class RoverServer:
         self._stop_requested = True
 
 
+def start_view(server: RoverServer, port: int):
+    """Serve the live browser view of ``server`` on 127.0.0.1:``port`` (``liveview``)."""
+    from liveview import LiveView
+
+    view = LiveView(server, port=port)
+    view.start()
+    return view
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         description="Autopilot server for the Udacity rover simulator (Autonomous Mode). "
@@ -564,6 +573,12 @@ def build_parser() -> argparse.ArgumentParser:
                              "faithful perception and decision; 'explorer', mapping with an "
                              "evidence grid, frontier planning, sample collection and return "
                              "home")
+    parser.add_argument("--view", action="store_true",
+                        help="serve a live view (camera, vision image, world map with the "
+                             "track, figures) in the browser on loopback; the URL is logged")
+    parser.add_argument("--view-port", type=int, default=4568, metavar="PORT",
+                        help="port of the live view on 127.0.0.1 (default: %(default)s; 0 = "
+                             "any free port)")
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="log every frame (mode, pose, commands) and the protocol")
     sim = parser.add_argument_group(
@@ -629,9 +644,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     log.info("autopilot listening on %s:%d; choose Autonomous Mode in the simulator",
              args.host, args.port)
+    view = start_view(server, args.view_port) if args.view else None
     try:
         server.serve(sock)
     finally:
+        if view is not None:
+            view.stop()
         server.close()
         log.info("stopped")
     return 0

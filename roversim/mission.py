@@ -122,6 +122,11 @@ def run_mission(args: argparse.Namespace) -> dict:
     sock = server.listen("127.0.0.1", 0)
     port = sock.getsockname()[1]
     wsgi = eventlet.spawn(server.serve, sock, stop_signals=())
+    view = None
+    if args.view:
+        from rover_drive import start_view
+
+        view = start_view(server, args.view_port)
 
     report_file = Path(tempfile.mkstemp(prefix="roversim-report-", suffix=".json")[1])
     cmd = sim_command(port, args, report_file)
@@ -178,6 +183,8 @@ def run_mission(args: argparse.Namespace) -> dict:
             eventlet.sleep(0.02)
         server.stop()
         wsgi.wait()
+        if view is not None:
+            view.stop()
         if video is not None:
             video.close()
 
