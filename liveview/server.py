@@ -54,6 +54,7 @@ class LiveView:
         server.on_step = self.on_step
         self._sock = None
         self._thread = None
+        self._origin_guard = None
         self.app = self._make_app()
 
     # ------------------------------------------------------------------ autopilot side
@@ -95,7 +96,7 @@ class LiveView:
 
         self._sock = eventlet.listen((self.host, self.port))
         self.port = self._sock.getsockname()[1]
-        self._thread = eventlet.spawn(eventlet.wsgi.server, self._sock, self.app, log_output=False,
+        self._thread = eventlet.spawn(eventlet.wsgi.server, self._sock, self._guarded, log_output=False,
                                       log=logging.getLogger("liveview.wsgi"))
         url = f"http://{self.host}:{self.port}/"
         log.warning("live view: %s", url)
@@ -108,6 +109,23 @@ class LiveView:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
+
+    def _guarded(self, environ: dict, start_response: Callable):
+        """The app behind two checks: no cross-origin request (``server_guard.OriginGuard``)
+        and a ``Host`` that is an IP address or localhost, so that a web page cannot reach
+        the view through a DNS name it rebinds to 127.0.0.1."""
+        from server_guard import OriginGuard, _literal_or_localhost
+
+        if self._origin_guard is None:
+            self._origin_guard = OriginGuard(self.app)
+        host = environ.get("HTTP_HOST", "").rsplit(":", 1)[0] if "]" not in \
+            environ.get("HTTP_HOST", "") else environ["HTTP_HOST"].split("]")[0] + "]"
+        if not _literal_or_localhost(host):
+            body = b"the live view answers only to an IP address or localhost\n"
+            start_response("403 Forbidden", [("Content-Type", "text/plain"),
+                                             ("Content-Length", str(len(body)))])
+            return [body]
+        return self._origin_guard(environ, start_response)
 
     def _view(self, name: str | None) -> dict[str, Any] | None:
         return self.rovers.get(name or self.current or "")

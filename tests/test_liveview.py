@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -79,6 +80,11 @@ def test_view_api_and_a_browser_that_never_reads(tmp_path):
             s = socket.create_connection(("127.0.0.1", port))
             s.sendall(b"GET /api/map.png HTTP/1.1\r\nHost: x\r\n\r\n" * 50)
             stalled.append(s)
+        for headers in ({"Host": "rebound.example:80"}, {"Origin": "http://evil.example"}):
+            request = urllib.request.Request(base + "api/state", headers=headers)
+            with pytest.raises(urllib.error.HTTPError) as refused:
+                urllib.request.urlopen(request, timeout=5)
+            assert refused.value.code == 403
         html = get(base).decode()
         assert "/static/view.js" in html and "<canvas" in html
         assert b"fetch(" in get(base + "static/view.js")  # served by the project, no CDN
