@@ -1,7 +1,7 @@
 """The Unity rover simulator's wire format: telemetry strings, JSON, Engine.IO/Socket.IO framing
 and the command handlers' parsing semantics.
 
-Everything here follows ``/work/shared/docs/unity-simulator.md`` sections 0-2 (read from
+Everything here follows ``../shared/docs/unity-simulator.md`` sections 0-2 (read from
 ``CommandServer.cs``, ``SocketIOComponent.cs``, ``JSONObject.cs``):
 
 * Telemetry values are .NET ``N4``/``N2`` strings in the simulator's current culture; the
@@ -20,9 +20,11 @@ internally (``Command.unity_steering_angle``); rover-level code uses ``Command.s
 from __future__ import annotations
 
 import base64
-
+import json
 import logging
 import math
+import os
+import struct
 from dataclasses import dataclass
 from decimal import ROUND_HALF_UP, Decimal
 from typing import Any, Mapping, Sequence
@@ -36,6 +38,8 @@ __all__ = [
     "format_n", "format_n4", "format_n2", "telemetry_dict",
     "unity_json", "encode_event", "decode_packet", "parse_unity_json", "parse_float_culture",
     "parse_command", "client_url", "CLIENT_PATH", "Packet",
+    "ws_mask", "ws_client_frame", "WsFrameReader", "WS_TEXT", "WS_BINARY", "WS_CONT",
+    "WS_CLOSE", "WS_PING", "WS_PONG",
 ]
 
 #: culture -> (group separator, decimal separator); fr-FR uses U+202F as modern .NET/ICU do
@@ -82,7 +86,58 @@ def format_n(value: float, decimals: int, locale: str = "en-US", single: bool = 
     Unity 5.6's Mono behaves like .NET Framework). Negative values that round to zero print
     without a sign (``"0.0000"``, the documented *probable* Mono behaviour). Non-finite values
     print as the culture's NaN/Infinity symbols.
+
+    Integer arithmetic on the 7 (15) significant digits, the same strings as the Decimal
+    reference :func:`_format_n_decimal` (which handles magnitudes of 1e15 and more) at a
+    fraction of the cost: ~25 numbers go into every telemetry.
     """
+    group, dec = _culture(locale)
+    v = float(value)
+    if v != v:
+        return "NaN"
+    if not -1e15 < v < 1e15:  # infinities, and what the Decimal context may reject
+        return _format_n_decimal(value, decimals, locale, single)
+    if single:
+        v = _F32.unpack(_F32.pack(v))[0]  # float(np.float32(v)): round to nearest even
+        text = f"{v:.6e}"  # 7 significant digits
+        sig = 7
+    else:
+        text = f"{v:.14e}"  # 15 significant digits
+        sig = 15
+    neg = text[0] == "-"
+    mant, _, exp = (text[1:] if neg else text).partition("e")
+    digits = int(mant.replace(".", "", 1))
+    scale = int(exp) - (sig - 1) + decimals  # value = digits * 10**(scale - decimals)
+    if scale >= 0:
+        q = digits * _POW10[scale]
+    elif -scale > sig:  # below half a unit of the last decimal: digits < 10**sig
+        q = 0
+    else:
+        d = _POW10[-scale]
+        q = (2 * digits + d) // (2 * d)  # half away from zero (digits >= 0)
+    if decimals:
+        one = _POW10[decimals]
+        int_part, frac = divmod(q, one)
+        out = f"{int_part:,}"
+        if group != ",":
+            out = out.replace(",", group)
+        out += dec + f"{frac:0{decimals}d}"
+    else:
+        out = f"{q:,}"
+        if group != ",":
+            out = out.replace(",", group)
+    if neg and q != 0:
+        out = "-" + out
+    return out
+
+
+_F32 = struct.Struct("f")
+_POW10 = [10 ** i for i in range(40)]
+
+
+def _format_n_decimal(value: float, decimals: int, locale: str = "en-US", single: bool = True) -> str:
+    """The reference implementation of :func:`format_n` (Decimal arithmetic); used for
+    magnitudes of 1e15 and more, where it also raises as it always did."""
     group, dec = _culture(locale)
     v = float(value)
     if math.isnan(v):
@@ -125,6 +180,22 @@ def format_n2(value: float, locale: str = "en-US") -> str:
     return format_n(value, 2, locale)
 
 
+_FORMATTED: dict[tuple[float, int, str], str] = {}
+_SAMPLE_LISTS: dict[tuple, tuple[str, str]] = {}
+
+
+def _format_cached(value: float, decimals: int, locale: str) -> str:
+    """:func:`format_n` of a Single, memoised: the echoed commands, a level attitude and a
+    rover at rest repeat the same values frame after frame."""
+    key = (value, decimals, locale)
+    text = _FORMATTED.get(key)
+    if text is None:
+        if len(_FORMATTED) > 4096:
+            _FORMATTED.clear()
+        text = _FORMATTED[key] = format_n(value, decimals, locale)
+    return text
+
+
 def _wrap360(angle: float) -> float:
     return angle % 360.0
 
@@ -157,10 +228,16 @@ def telemetry_dict(
 
     Returns a dict whose key order is :data:`TELEMETRY_KEYS`; every value is a ``str``.
     """
-    n4 = lambda v: format_n4(v, locale)  # noqa: E731
-    n2 = lambda v: format_n2(v, locale)  # noqa: E731
+    n4 = lambda v: _format_cached(v, 4, locale)  # noqa: E731
     steer = max(-15.0, min(15.0, float(steering_angle)))
-    samples = list(samples)
+    samples = tuple((s[0], s[1]) for s in samples)
+    key = (samples, separator, locale)
+    lists = _SAMPLE_LISTS.get(key)
+    if lists is None:  # the samples change a few times per mission
+        if len(_SAMPLE_LISTS) > 64:
+            _SAMPLE_LISTS.clear()
+        lists = _SAMPLE_LISTS[key] = (separator.join(format_n2(s[0], locale) for s in samples),
+                                      separator.join(format_n2(s[1], locale) for s in samples))
     return {
         "steering_angle": n4(steer),
         "throttle": n4(throttle),
@@ -173,8 +250,8 @@ def telemetry_dict(
         "near_sample": "1" if near_sample else "0",
         "picking_up": "1" if picking_up else "0",
         "sample_count": str(len(samples)),
-        "samples_x": separator.join(n2(s[0]) for s in samples),
-        "samples_y": separator.join(n2(s[1]) for s in samples),
+        "samples_x": lists[0],
+        "samples_y": lists[1],
         "image": base64.b64encode(image_jpeg).decode("ascii"),
     }
 
@@ -278,8 +355,40 @@ class _RawParser:
         return num
 
 
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"not JSON: {name}")
+
+
+_JSON = json.JSONDecoder(parse_float=JsonNumber, parse_int=JsonNumber, parse_constant=_reject_constant)
+
+
+def _json_loads(text: str) -> Any:
+    value, end = _JSON.raw_decode(text, _skip_ws(text))
+    if _skip_ws(text, end) != len(text):
+        raise ValueError("trailing characters after JSON")
+    return value
+
+
+def _skip_ws(text: str, i: int = 0) -> int:
+    n = len(text)
+    while i < n and text[i] in " \t\r\n":
+        i += 1
+    return i
+
+
 def parse_unity_json(text: str) -> Any:
-    """Parse JSON the way Unity's JSONObject keeps it (raw strings, numbers as JsonNumber)."""
+    """Parse JSON the way Unity's JSONObject keeps it (raw strings, numbers as JsonNumber).
+
+    Text without a backslash is standard JSON whose strings read the same raw or unescaped,
+    so the C parser of :mod:`json` gives the same result, much faster (the autopilot's
+    replies carry two ~30 kB insets); anything it rejects goes to the raw parser, which
+    decides (and raises) as before.
+    """
+    if "\\" not in text:
+        try:
+            return _json_loads(text)
+        except ValueError:
+            pass
     p = _RawParser(text)
     v = p.value()
     p.ws()
@@ -489,3 +598,93 @@ def parse_command(name: str, data: Mapping[str, Any] | None, locale: str = "en-U
     if name in ("pickup", "manual", "open"):
         return Command(name)
     return Command("ignored")
+
+
+# ---------------------------------------------------------------------- RFC 6455 framing
+WS_CONT, WS_TEXT, WS_BINARY, WS_CLOSE, WS_PING, WS_PONG = 0x0, 0x1, 0x2, 0x8, 0x9, 0xA
+
+
+def ws_mask(data: bytes, key: bytes) -> bytes:
+    """``data`` XOR the repeated 4-byte ``key`` (RFC 6455 5.3), vectorised with NumPy."""
+    n = len(data)
+    if n < 32:
+        return bytes(b ^ key[i & 3] for i, b in enumerate(data))
+    words, tail = divmod(n, 4)
+    k = np.frombuffer(key, dtype=np.uint32)[0]
+    out = (np.frombuffer(data, dtype=np.uint32, count=words) ^ k).tobytes()
+    if tail:
+        out += bytes(b ^ key[i] for i, b in enumerate(data[4 * words:]))
+    return out
+
+
+def ws_client_frame(payload: bytes, opcode: int = WS_TEXT, mask_key: bytes | None = None) -> bytes:
+    """One final (FIN) client frame: masked, as RFC 6455 requires of a client, with a fresh
+    random ``mask_key`` unless one is given."""
+    if mask_key is None:
+        mask_key = os.urandom(4)
+    n = len(payload)
+    if n < 126:
+        head = struct.pack("!BB", 0x80 | opcode, 0x80 | n)
+    elif n < 65536:
+        head = struct.pack("!BBH", 0x80 | opcode, 0x80 | 126, n)
+    else:
+        head = struct.pack("!BBQ", 0x80 | opcode, 0x80 | 127, n)
+    return head + mask_key + ws_mask(payload, mask_key)
+
+
+class WsFrameReader:
+    """Incremental RFC 6455 frame parser over a byte buffer (what the socket delivered).
+
+    :meth:`feed` appends bytes; :meth:`frame` returns the next complete frame as
+    ``(fin, opcode, payload)`` (unmasked if the peer masked it) or None if more bytes are
+    needed. Reassembling fragmented messages is left to the caller.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._pos = 0
+
+    def feed(self, data: bytes | bytearray | memoryview) -> None:
+        if self._pos and self._pos == len(self._buf):
+            self._buf.clear()
+            self._pos = 0
+        self._buf += data
+
+    def buffered(self) -> int:
+        """Bytes received and not yet returned as frames."""
+        return len(self._buf) - self._pos
+
+    def frame(self) -> tuple[bool, int, bytes] | None:
+        buf, p = self._buf, self._pos
+        avail = len(buf) - p
+        if avail < 2:
+            return None
+        b1, b2 = buf[p], buf[p + 1]
+        n = b2 & 0x7F
+        i = p + 2
+        if n == 126:
+            if avail < 4:
+                return None
+            n = (buf[i] << 8) | buf[i + 1]
+            i += 2
+        elif n == 127:
+            if avail < 10:
+                return None
+            n = struct.unpack_from("!Q", buf, i)[0]
+            i += 8
+        key = None
+        if b2 & 0x80:
+            if len(buf) < i + 4:
+                return None
+            key = bytes(buf[i:i + 4])
+            i += 4
+        if len(buf) < i + n:
+            return None
+        payload = bytes(buf[i:i + n])
+        self._pos = i + n
+        if self._pos > 1 << 20 and self._pos * 2 > len(buf):  # keep the buffer small
+            del buf[:self._pos]
+            self._pos = 0
+        if key is not None:
+            payload = ws_mask(payload, key)
+        return bool(b1 & 0x80), b1 & 0x0F, payload
