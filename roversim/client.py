@@ -1,6 +1,6 @@
 """``SimClient``: run a :class:`~roversim.simulator.RoverSim` as a Socket.IO client exactly like the
-Unity simulator's ``SocketIOComponent`` + ``CommandServer`` (``/work/shared/docs/unity-simulator.md``
-sections 0 and 2), over a raw websocket (``websocket-client``).
+Unity simulator's ``SocketIOComponent`` + ``CommandServer`` (``../shared/docs/unity-simulator.md``
+sections 0 and 2), over a raw websocket.
 
 Protocol as Unity does it:
 
@@ -22,12 +22,28 @@ telemetry has been answered, and the events handled meanwhile each get one telem
 are handled in the current frame; in frame 0 the client waits until ``connect_events`` such
 extra events arrived or ``connect_grace`` s of wall time passed, so the starter server yields
 3 chains per frame as with the real simulator.
+
+Transport: ``websocket-client`` does the opening handshake; the frames are then read and
+written here (:class:`_RawWebSocket`, RFC 6455 with :func:`~roversim.wire.ws_client_frame` /
+:class:`~roversim.wire.WsFrameReader`): the telemetries of a frame go out masked (a fresh key
+per frame) in a single ``send``, and a ``recv`` takes whatever has arrived, so the ~60 kB
+replies cost one or two system calls instead of a dozen (same bytes on the wire).
+
+The report's ``timing_ms_per_frame`` says where the wall time went, per simulated frame:
+``dynamics`` (physics and game logic), ``render`` (camera + JPEG), ``telemetry`` (numbers,
+base64, JSON), ``callback`` (progress / recording), ``send``, ``wait`` (blocked until the
+server's answers arrive: the server's time plus the transport), ``receive`` (reading and
+unframing), ``handle`` (packet and command parsing, applying commands) and ``other``.
 """
 from __future__ import annotations
 
 import datetime as _dt
 import logging
 import math
+import os
+import select
+import socket
+import struct
 import sys
 import time
 from pathlib import Path
@@ -36,13 +52,142 @@ from typing import Any, Callable
 import websocket
 
 from .simulator import RoverSim
-from .wire import UnityHandlerError, client_url, decode_packet, encode_event, parse_command
+from .wire import (WS_BINARY, WS_CLOSE, WS_CONT, WS_PING, WS_PONG, WS_TEXT, UnityHandlerError,
+                   WsFrameReader, client_url, decode_packet, encode_event, parse_command,
+                   ws_client_frame)
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["SimClient"]
 
 FrameCallback = Callable[[dict[str, str], dict[str, Any]], None]
+
+#: phases of ``timing_ms_per_frame`` in the report (see the module docstring)
+PHASES = ("dynamics", "render", "telemetry", "callback", "send", "wait", "receive", "handle", "other")
+
+
+class _Closed(Exception):
+    """The server closed the websocket (close frame or end of stream)."""
+
+
+class _RawWebSocket:
+    """The client side of an open websocket, frames read and written directly on the socket.
+
+    ``sock`` is the connected socket after the opening handshake (nothing read beyond it).
+    Text messages come back as ``str``, binary ones as ``bytes``; pings are answered with a
+    pong, pongs dropped, fragmented messages reassembled. ``waited`` accumulates the seconds
+    spent blocked waiting for data (the other side's time).
+    """
+
+    RECV_SIZE = 1 << 18
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        sock.setblocking(False)
+        self.reader = WsFrameReader()
+        self._poll = select.poll()
+        self._poll.register(sock, select.POLLIN)
+        self._fragments: list[bytes] = []
+        self._fragment_opcode = WS_TEXT
+        self.waited = 0.0
+
+    # ------------------------------------------------------------------ writing
+    def send_texts(self, texts: list[str]) -> None:
+        """Send each text as one masked frame, all in one write."""
+        data = b"".join(ws_client_frame(t.encode("utf-8"), WS_TEXT) for t in texts)
+        self._sendall(data)
+
+    def send_frame(self, payload: bytes, opcode: int) -> None:
+        self._sendall(ws_client_frame(payload, opcode))
+
+    def _sendall(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            try:
+                n = self.sock.send(view)
+            except BlockingIOError:
+                select.select([], [self.sock], [], 5.0)
+                continue
+            view = view[n:]
+
+    # ------------------------------------------------------------------ reading
+    def _fill(self, timeout: float) -> bool:
+        """Read what has arrived, waiting up to ``timeout`` s; False on timeout."""
+        try:
+            data = self.sock.recv(self.RECV_SIZE)
+        except BlockingIOError:
+            t0 = time.perf_counter()
+            ready = self._poll.poll(max(0.0, timeout) * 1000.0)
+            self.waited += time.perf_counter() - t0
+            if not ready:
+                return False
+            try:
+                data = self.sock.recv(self.RECV_SIZE)
+            except BlockingIOError:  # pragma: no cover - spurious wake-up
+                return False
+        if not data:
+            raise _Closed("connection closed")
+        self.reader.feed(data)
+        return True
+
+    def recv(self, timeout: float) -> str | bytes | None:
+        """The next message (None if none completed within ``timeout`` s).
+
+        Raises :class:`_Closed` on a close frame or the end of the stream, OSError on errors.
+        """
+        deadline = None
+        while True:
+            frame = self.reader.frame()
+            if frame is None:
+                if deadline is None:
+                    deadline = time.monotonic() + timeout
+                    left = timeout
+                else:
+                    left = deadline - time.monotonic()
+                if not self._fill(left):
+                    return None
+                continue
+            fin, opcode, payload = frame
+            if opcode == WS_PING:
+                self.send_frame(payload, WS_PONG)
+                continue
+            if opcode == WS_PONG:
+                continue
+            if opcode == WS_CLOSE:
+                code = struct.unpack("!H", payload[:2])[0] if len(payload) >= 2 else None
+                raise _Closed(f"close frame{'' if code is None else f' {code}'}")
+            if opcode == WS_CONT:
+                self._fragments.append(payload)
+                if not fin:
+                    continue
+                payload = b"".join(self._fragments)
+                self._fragments = []
+                opcode = self._fragment_opcode
+            elif not fin:
+                self._fragments = [payload]
+                self._fragment_opcode = opcode
+                continue
+            if opcode == WS_TEXT:
+                return payload.decode("utf-8", "replace")
+            if opcode == WS_BINARY:
+                return payload
+            # unknown opcodes are ignored
+
+    def close(self, timeout: float = 1.0) -> None:
+        """Send a close frame, wait up to ``timeout`` s for the server's, close the socket."""
+        try:
+            self.send_frame(struct.pack("!H", 1000), WS_CLOSE)
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                if self.recv(deadline - time.monotonic()) is None:
+                    break
+        except (_Closed, OSError):
+            pass
+        finally:
+            try:
+                self.sock.close()
+            except OSError:  # pragma: no cover
+                pass
 
 
 def _recording_writer(folder: str | Path, separator: str) -> Any:
@@ -104,7 +249,7 @@ class SimClient:
         self.ping_interval = ping_interval
         self.connect_grace = connect_grace
         self.connect_events = connect_events
-        self.ws: websocket.WebSocket | None = None
+        self.ws: _RawWebSocket | None = None
         self._reset_counters()
 
     def _reset_counters(self) -> None:
@@ -117,6 +262,7 @@ class SimClient:
         self.pings_answered = 0
         self.invalid_packets = 0
         self.sent_frames: list[str] = []  # for tests / debugging (kept short)
+        self.timing: dict[str, float] = dict.fromkeys(PHASES, 0.0)  # s, see PHASES
 
     # ------------------------------------------------------------------ transport
     def connect(self) -> None:
@@ -128,8 +274,10 @@ class SimClient:
             try:
                 # Unity's client does not validate UTF-8 either; websocket-client's
                 # pure-Python validation costs ~8 ms per 30 kB reply.
-                self.ws = websocket.create_connection(self.url, timeout=max(1.0, self.retry_interval),
-                                                      skip_utf8_validation=True)
+                handshake = websocket.create_connection(self.url, timeout=max(1.0, self.retry_interval),
+                                                        skip_utf8_validation=True)
+                self._handshake = handshake  # keeps websocket-client's object (and socket) alive
+                self.ws = _RawWebSocket(handshake.sock)
                 logger.info("connected to %s (attempt %d)", self.url, attempt)
                 return
             except (OSError, websocket.WebSocketException) as exc:
@@ -138,27 +286,29 @@ class SimClient:
                 logger.debug("connect attempt %d failed: %s", attempt, exc)
                 time.sleep(self.retry_interval)
 
-    def _send(self, text: str) -> None:
+    def _send(self, text: str, copies: int = 1) -> None:
         assert self.ws is not None
-        self.ws.send(text)
-        if len(self.sent_frames) < 200:
-            self.sent_frames.append(text if len(text) < 300 else text[:300] + "...")
+        t0 = time.perf_counter()
+        self.ws.send_texts([text] * copies)
+        self.timing["send"] += time.perf_counter() - t0
+        for _ in range(copies):
+            if len(self.sent_frames) < 200:
+                self.sent_frames.append(text if len(text) < 300 else text[:300] + "...")
 
-    def _send_telemetry(self, n: int = 1) -> None:
+    def _send_telemetry(self, n: int = 1, tel: dict[str, str] | None = None) -> None:
+        """Send ``n`` telemetries of the current state (``tel``: already built for it)."""
         if n <= 0:
             return
-        frame = encode_event("telemetry", self.sim.telemetry())
-        for _ in range(n):
-            self._send(frame)
-            self.telemetries_sent += 1
+        t0 = time.perf_counter()
+        frame = encode_event("telemetry", self.sim.telemetry() if tel is None else tel)
+        self.timing["telemetry"] += time.perf_counter() - t0
+        self._send(frame, n)
+        self.telemetries_sent += n
 
     def close(self) -> None:
         """Close the websocket (idempotent)."""
         if self.ws is not None:
-            try:
-                self.ws.close(timeout=1.0)  # waits for the server's close frame
-            except Exception:  # pragma: no cover - closing a broken socket
-                pass
+            self.ws.close(timeout=1.0)  # waits for the server's close frame
             self.ws = None
 
     # ------------------------------------------------------------------ main loop
@@ -196,6 +346,10 @@ class SimClient:
         next_ping = time.monotonic() + self.ping_interval
         grace_start: float | None = None
 
+        ws = self.ws
+        pc = time.perf_counter
+        timing = self.timing
+        waited0 = ws.waited
         if writer is not None:  # frame 0 too: the autopilot sees it (twice)
             self._record(writer, start_stamp)
         # 'open' #1: websocket OnOpen
@@ -213,12 +367,22 @@ class SimClient:
                         extra = self.replies + self.handler_errors - self.telemetries_sent
                         ready = extra >= self.connect_events or now - grace_start >= self.connect_grace
                     if ready:
-                        tel, info = sim.step()
+                        t0 = pc()
+                        sim.advance()
+                        t1 = pc()
+                        sim.image_jpeg()  # rendered once per frame, cached for telemetry()
+                        t2 = pc()
+                        tel = sim.telemetry()
+                        t3 = pc()
+                        timing["dynamics"] += t1 - t0
+                        timing["render"] += t2 - t1
+                        timing["telemetry"] += t3 - t2
                         if on_frame is not None:
-                            on_frame(tel, info)
+                            on_frame(tel, sim.info())
                         if writer is not None:
                             self._record(writer, start_stamp)
-                        self._send_telemetry(queued)
+                        timing["callback"] += pc() - t3
+                        self._send_telemetry(queued, tel)
                         pending, queued = queued, 0
                         last_msg = time.monotonic()
                         continue
@@ -238,22 +402,19 @@ class SimClient:
                 wait = poll
                 if grace_start is not None and sim.frame == 0:
                     wait = min(poll, max(0.0, grace_start + self.connect_grace - now) + 1e-3)
-                self.ws.settimeout(max(1e-3, wait))
+                t0 = pc()
                 try:
-                    msg = self.ws.recv()
-                except websocket.WebSocketTimeoutException:
-                    continue
-                except (websocket.WebSocketConnectionClosedException, ConnectionError, OSError) as exc:
+                    msg = ws.recv(max(1e-3, wait))
+                except (_Closed, ConnectionError, OSError) as exc:
                     self.disconnected = True
                     self.stop_reason = f"server disconnected: {exc or 'connection closed'}"
                     logger.warning(self.stop_reason)
                     break
-                if isinstance(msg, bytes):
-                    continue  # binary frames are ignored
-                if msg == "":
-                    self.disconnected = True
-                    self.stop_reason = "server disconnected: connection closed"
-                    break
+                finally:
+                    timing["receive"] += pc() - t0
+                if msg is None or isinstance(msg, bytes):
+                    continue  # timeout; binary frames are ignored
+                t0 = pc()
                 pkt = decode_packet(msg)
                 if pkt.kind == "ping":
                     self._send("3" + msg[1:])
@@ -276,11 +437,17 @@ class SimClient:
                     logger.debug("invalid packet ignored: %s (%s)", msg[:80], pkt.detail)
                 else:
                     logger.debug("packet ignored: %s (%s)", msg[:80], pkt.detail)
+                timing["handle"] += pc() - t0
         finally:
             if writer is not None:
                 writer.close()
+            # blocked waiting for the server is not receiving work
+            timing["wait"] = ws.waited - waited0
+            timing["receive"] -= timing["wait"]
             self.close()
         self.wall_time = time.monotonic() - wall0
+        # sends inside 'handle' (pongs, the 'open' telemetry) are counted as 'send' only
+        timing["other"] = max(0.0, self.wall_time - sum(v for k, v in timing.items() if k != "other"))
         return self.report(start_xy)
 
     def _handle_event(self, name: str, data: Any, pending: int, queued: int) -> tuple[int, int]:
@@ -342,6 +509,7 @@ class SimClient:
             "warnings": info["warnings"],
             "final_pose": {"x": info["x"], "y": info["y"], "yaw": info["yaw"]},
             "wall_time": round(getattr(self, "wall_time", 0.0), 3),
+            "timing_ms_per_frame": {k: round(v * 1e3 / max(1, sim.frame), 4) for k, v in self.timing.items()},
         }
         if rep["frozen_forever"]:
             rep["warnings"] = rep["warnings"] + ["frozen_forever: a pickup without a near sample froze the rover for good"]

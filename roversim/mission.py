@@ -25,7 +25,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -33,6 +33,11 @@ log = logging.getLogger("roversim.mission")
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = Path("runs") / "sim"
+
+#: Called with every progress line of the simulator (one a simulated second: ``sim_time``,
+#: ``frames``, ``distance``, ...), e.g. by ``benchmarks/bench_mission.py --jobs`` to drive one
+#: progress bar over missions running in other processes.
+progress_listeners: list[Callable[[dict], None]] = []
 
 
 def world_ground_truth(world_path: Path | None) -> np.ndarray:
@@ -156,6 +161,11 @@ def run_mission(args: argparse.Namespace) -> dict:
                 progress = json.loads(line)
             except ValueError:
                 continue
+            for listener in progress_listeners:
+                try:
+                    listener(progress)
+                except Exception:  # an observer must not stop the mission
+                    log.exception("progress listener failed")
             if bar is not None and "sim_time" in progress:
                 stats = next(iter(server.autopilots.values()), None)
                 stats = stats.stats if stats is not None else None
@@ -223,6 +233,8 @@ def run_mission(args: argparse.Namespace) -> dict:
         "fps": args.fps,
         "wall_time": round(wall, 2),
         "speedup": round(sim_time / wall, 2) if wall > 0 else 0.0,
+        # where the simulator process's wall time went, ms per frame ("wait" = the server)
+        "sim_timing_ms_per_frame": sim_report.get("timing_ms_per_frame"),
         "completed": bool(sim_report.get("completed", False)) and not interrupted,
         "snapshot": str(snapshot),
         "video": str(args.video) if args.video else None,

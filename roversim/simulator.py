@@ -6,7 +6,7 @@ Gymnasium classic-control style (cf. ``cartpole.py``): constants at the top, ``r
 :mod:`roversim.client`.
 
 Observation: the ``telemetry`` dict exactly as Unity sends it (:data:`roversim.wire.TELEMETRY_KEYS`,
-all values strings; see ``/work/shared/docs/unity-simulator.md`` section 1), plus an ``info``
+all values strings; see ``../shared/docs/unity-simulator.md`` section 1), plus an ``info``
 dict with ground truth (metres, m/s, degrees, seconds; world frame 1 px = 1 m,
 ``map[row=y, col=x]``, yaw CCW from +x).
 
@@ -200,6 +200,12 @@ class RoverSim:
         self, throttle: float | None = None, brake: float | None = None, steer: float | None = None
     ) -> tuple[dict[str, str], dict[str, Any]]:
         """Advance one frame (``1/fps`` s) with the given (sticky) command; see the class doc."""
+        self.advance(throttle, brake, steer)
+        return self.telemetry(), self.info()
+
+    def advance(self, throttle: float | None = None, brake: float | None = None, steer: float | None = None) -> None:
+        """:meth:`step` without building the observation (the client builds the telemetry
+        once for all the chains of a frame)."""
         if not self.dynamics.fixed_turn_active:
             th, br, st = self.command
             self.command = (
@@ -234,7 +240,6 @@ class RoverSim:
         if not self.picking_up:
             self._update_near()
         self._image_cache = None
-        return self.telemetry(), self.info()
 
     # ------------------------------------------------------------------ queries
     def _near_sample(self) -> Sample | None:
