@@ -65,13 +65,13 @@ def main(argv: list[str] | None = None) -> int:
         return 3
 
     from .client import SimClient
-    from .simulator import RoverSim
+    from .simulator import RoverSim, _cached
     from .world import World
 
     if args.world is not None:
         world = World.from_map_bw(args.world, args.spawn_points, seed=args.seed or 0)
     else:
-        world = World.default()
+        world = _cached("world", ("default",), World.default)  # generated: ~0.1 s
         if args.spawn_points is not None:
             logger.warning("--spawn-points is only used with --world")
     sim = RoverSim(world, fps=args.fps, locale=args.locale, separator=args.separator)

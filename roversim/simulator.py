@@ -17,10 +17,16 @@ Action: ``step(throttle, brake, steer)``; ``steer`` in degrees, + = left/CCW (th
 """
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
+import os
+import pickle
+import sys
+import tempfile
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 
@@ -29,7 +35,77 @@ from .wire import Command, telemetry_dict
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RoverSim", "Sample"]
+__all__ = ["RoverSim", "Sample", "cache_dir"]
+
+T = TypeVar("T")
+CACHE_FILES = 8  #: set-up results kept in the cache directory (the newest)
+
+
+def cache_dir() -> Path | None:
+    """Where set-up results are cached between runs (None = no caching).
+
+    ``$ROVERSIM_CACHE`` names the directory; ``0``/``off`` there turns caching off. Default:
+    ``$XDG_CACHE_HOME/roversim`` or ``~/.cache/roversim``.
+    """
+    env = os.environ.get("ROVERSIM_CACHE", "")
+    if env.lower() in ("0", "off", "no", "none"):
+        return None
+    if env:
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "roversim"
+
+
+def _source_digest() -> bytes:
+    """The code the cached set-up results come from, and the libraries that computed them."""
+    import cv2
+
+    h = hashlib.sha256()
+    for name in ("camera.py", "world.py", "simulator.py"):
+        h.update((Path(__file__).with_name(name)).read_bytes())
+    h.update(f"{sys.version_info[:2]} {np.__version__} {cv2.__version__}".encode())
+    return h.digest()
+
+
+def _cached(kind: str, key: tuple, build: Callable[[], T]) -> T:
+    """``build()``, or its result from an earlier run with the same world, arguments and code.
+
+    The key covers the world's whole content, ``key``, the source of ``camera.py``,
+    ``world.py`` and this file, and the NumPy / OpenCV versions, so a cached result is what
+    ``build()`` would return now. Any failure to read or write the cache just builds.
+    """
+    folder = cache_dir()
+    if folder is None:
+        return build()
+    try:
+        h = hashlib.sha256(_source_digest())
+        h.update(kind.encode())
+        h.update(pickle.dumps(key, protocol=5))
+        path = folder / f"{kind}-{h.hexdigest()[:32]}.pickle"
+    except Exception as exc:  # e.g. an unpicklable key
+        logger.debug("%s not cacheable (%s)", kind, exc)
+        return build()
+    try:
+        with open(path, "rb") as f:
+            value = pickle.load(f)
+        logger.debug("%s loaded from %s", kind, path)
+        return value
+    except FileNotFoundError:
+        pass
+    except Exception as exc:  # unreadable or truncated: build it again (and replace it)
+        logger.debug("%s cache entry %s not usable (%s); building", kind, path, exc)
+    value = build()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{kind}-", suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump(value, f, protocol=5)
+        os.replace(tmp, path)  # atomic: parallel runs may write the same entry
+        old = sorted(folder.glob("*.pickle"), key=lambda p: p.stat().st_mtime, reverse=True)
+        for stale in old[CACHE_FILES:]:
+            stale.unlink(missing_ok=True)
+    except Exception as exc:
+        logger.debug("cannot cache %s in %s: %s", kind, folder, exc)
+    return value
 
 
 @dataclass
@@ -79,7 +155,8 @@ class RoverSim:
         separator: str = ";",
     ) -> None:
         """``world``: a :class:`roversim.world.World` (default ``World.default()``).
-        ``renderer``: ``None`` = ``roversim.camera.Renderer(world, **renderer_kwargs)``; an object
+        ``renderer``: ``None`` = ``roversim.camera.Renderer(world, **renderer_kwargs)`` (its
+        set-up and the collision floor are cached between runs, see :func:`cache_dir`); an object
         with ``render``/``render_jpeg``; or ``False`` = no camera (empty ``image``, for fast tests).
         ``locale``/``separator``: telemetry number culture and list separator.
         """
@@ -93,18 +170,23 @@ class RoverSim:
         self.n_samples = int(n_samples)
         self.locale = locale
         self.separator = separator
-        if renderer is None:
-            from .camera import Renderer
+        from .camera import Renderer
 
-            renderer = Renderer(world, **(renderer_kwargs or {}))
+        if renderer is None:
+            # ~0.5 s of set-up (fields over the whole world, textures), cached between runs
+            kwargs = dict(renderer_kwargs or {})
+            renderer = _cached("renderer", (world, sorted(kwargs.items())), lambda: Renderer(world, **kwargs))
+            renderer.world = world  # the caller's object, not the unpickled copy
         self.renderer = renderer or None
         # Collide with the terrain the camera shows (the floor rounded and reaching a little
         # into black cells as in Unity; wall feet lower than a wheel can climb are floor too),
         # not with the 1 m staircase of the ground truth.
-        from .camera import Renderer
+        def collision_floor() -> np.ndarray:
+            floor, height = Renderer.floor(world)
+            return floor | (height <= self.CLIMBABLE_STEP)
 
-        floor, height = Renderer.floor(world)
-        self.dynamics = RoverDynamics(floor | (height <= self.CLIMBABLE_STEP), cells_per_m=Renderer.FINE)
+        nav = _cached("floor", (world, self.CLIMBABLE_STEP), collision_floor)
+        self.dynamics = RoverDynamics(nav, cells_per_m=Renderer.FINE)
         self.np_random = np.random.default_rng()
         self._image_cache: tuple[int, bytes] | None = None
         self.samples: list[Sample] = []
