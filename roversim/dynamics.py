@@ -17,7 +17,7 @@ Frames and units (the same as the simulator's telemetry):
   prefab's centre of mass is 1 m below the root (``centerOfMass = (0,-1,0)``); likewise it
   pitches nose-down (pitch > 0) under traction.
 
-Model (facts in ``/work/shared/docs/unity-simulator.md`` section 3, fitted numbers below):
+Model (facts in ``../shared/docs/unity-simulator.md`` section 3, fitted numbers below):
 
 * Longitudinal: ``a = MOTOR_ACCEL*throttle - DRAG*v - ROLL_DECEL*sign(v) - TURN_DRAG*|v*yaw_rate|``
   (= 0.87 - 0.06 v m/s^2 at throttle 1 when driving straight; the facts file's
@@ -168,6 +168,10 @@ class RoverDynamics:
         self.cells_per_m = cells_per_m
         self.obstacles: list[tuple[float, float, float]] = []  #: solid circles (x, y, radius) m
         self._footprint = self._make_footprint()
+        self._footprint_xy = (self._footprint[:, 0].copy(), self._footprint[:, 1].copy())
+        # farthest footprint point from the origin, plus a margin for rounding
+        self._footprint_reach = float(np.hypot(self._footprint[:, 0], self._footprint[:, 1]).max()) + 0.01
+        self._overlap_memo: tuple | None = None
         self.reset(x, y, yaw)
 
     # ------------------------------------------------------------------ state
@@ -252,27 +256,44 @@ class RoverDynamics:
         y = self.y if y is None else y
         yaw = self.yaw if yaw is None else yaw
         c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-        fp = self._footprint
-        return np.c_[x + c * fp[:, 0] - s * fp[:, 1], y + s * fp[:, 0] + c * fp[:, 1]]
+        fx, fy = self._footprint_xy
+        out = np.empty((len(fx), 2))
+        out[:, 0] = x + c * fx - s * fy
+        out[:, 1] = y + s * fx + c * fy
+        return out
 
     def _blocked(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
         """Footprint sample points for a pose and which of them are in blocked space."""
         pts = self.footprint_points(x, y, yaw)
-        blocked = np.zeros(len(pts), dtype=bool)
+        px, py = pts[:, 0], pts[:, 1]
         if self.nav is not None:
             h, w = self.nav.shape
-            col = np.floor(pts[:, 0] * self.cells_per_m).astype(int)
-            row = np.floor(pts[:, 1] * self.cells_per_m).astype(int)
+            col = np.floor(px * self.cells_per_m).astype(int)
+            row = np.floor(py * self.cells_per_m).astype(int)
             inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-            blocked |= ~inside
-            blocked[inside] |= ~self.nav[row[inside], col[inside]]
+            if inside.all():
+                blocked = ~self.nav[row, col]
+            else:
+                blocked = ~inside
+                blocked[inside] |= ~self.nav[row[inside], col[inside]]
+        else:
+            blocked = np.zeros(len(pts), dtype=bool)
+        reach = self._footprint_reach
         for ox, oy, orad in self.obstacles:
-            blocked |= (pts[:, 0] - ox) ** 2 + (pts[:, 1] - oy) ** 2 < orad * orad
+            # no footprint point can be within orad of an obstacle this far away
+            if abs(ox - x) > reach + orad or abs(oy - y) > reach + orad:
+                continue
+            blocked |= (px - ox) ** 2 + (py - oy) ** 2 < orad * orad
         return pts, blocked
 
     def overlap(self, x: float, y: float, yaw: float) -> int:
         """Number of footprint sample points inside blocked space for a pose."""
-        return int(self._blocked(x, y, yaw)[1].sum())
+        key = (x, y, yaw, self.cells_per_m, tuple(self.obstacles))
+        if self._overlap_memo is not None and self._overlap_memo[0] == key and self._overlap_memo[1] is self.nav:
+            return self._overlap_memo[2]  # a substep asks again for the pose the last one took
+        n = int(self._blocked(x, y, yaw)[1].sum())
+        self._overlap_memo = (key, self.nav, n)
+        return n
 
     def _blocked_centroid(self, x: float, y: float, yaw: float) -> tuple[float, float] | None:
         pts, blocked = self._blocked(x, y, yaw)
