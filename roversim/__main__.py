@@ -52,6 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wall-clock seconds to keep retrying the connection, like Unity (default %(default)s)")
     p.add_argument("--stall-timeout", type=float, default=10.0,
                    help="wall-clock seconds without an answer before the run stops as stalled (default %(default)s)")
+    p.add_argument("--no-predict", action="store_true",
+                   help="send all the telemetries of a frame at once and render only when the frame "
+                   "is due (by default the first goes out alone, the others once it is answered, and "
+                   "the next frame is rendered ahead meanwhile; same run, less wall time)")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr (-vv for debug)")
     return p
 
@@ -95,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
                 "collisions": info["collisions"], "frozen_forever": info["frozen_forever"],
             }), flush=True)
 
-    client = SimClient(sim, args.host, args.port, connect_timeout=args.connect_timeout, stall_timeout=args.stall_timeout)
+    client = SimClient(sim, args.host, args.port, connect_timeout=args.connect_timeout,
+                       stall_timeout=args.stall_timeout, predict=not args.no_predict)
     try:
         client.connect()
     except ConnectionError as exc:

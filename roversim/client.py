@@ -63,7 +63,8 @@ __all__ = ["SimClient"]
 FrameCallback = Callable[[dict[str, str], dict[str, Any]], None]
 
 #: phases of ``timing_ms_per_frame`` in the report (see the module docstring)
-PHASES = ("dynamics", "render", "telemetry", "callback", "send", "wait", "receive", "handle", "other")
+PHASES = ("dynamics", "render", "telemetry", "callback", "send", "wait", "receive", "handle", "predict",
+          "other")
 
 
 class _Closed(Exception):
@@ -227,6 +228,12 @@ class SimClient:
             starter server's connect-time ``data`` comes at once; the wait only keeps a slow
             machine deterministic, and costs this much once with a server that sends none).
         connect_events: extra events expected at connect (Udacity starter: 1 ``data``).
+        predict: from frame 1 on, send a frame's first telemetry, and its other ones as soon
+            as the first is answered; meanwhile render the next frame ahead with the command
+            just received (:meth:`RoverSim.predict`), used only if it is exactly the frame
+            the final command gives. The server sees the same messages in the same order and
+            answers alike, so the run is the same; its answer to the first telemetry is not
+            held back behind the others, and the rendering overlaps its work on them.
     """
 
     def __init__(
@@ -240,6 +247,7 @@ class SimClient:
         ping_interval: float = 25.0,
         connect_grace: float = 2.0,
         connect_events: int = 1,
+        predict: bool = True,
     ) -> None:
         self.sim = sim
         self.url = client_url(host, port)
@@ -249,6 +257,7 @@ class SimClient:
         self.ping_interval = ping_interval
         self.connect_grace = connect_grace
         self.connect_events = connect_events
+        self.predict = predict
         self.ws: _RawWebSocket | None = None
         self._reset_counters()
 
@@ -295,14 +304,17 @@ class SimClient:
             if len(self.sent_frames) < 200:
                 self.sent_frames.append(text if len(text) < 300 else text[:300] + "...")
 
+    def _encode_telemetry(self, tel: dict[str, str] | None = None) -> str:
+        t0 = time.perf_counter()
+        frame = encode_event("telemetry", self.sim.telemetry() if tel is None else tel)
+        self.timing["telemetry"] += time.perf_counter() - t0
+        return frame
+
     def _send_telemetry(self, n: int = 1, tel: dict[str, str] | None = None) -> None:
         """Send ``n`` telemetries of the current state (``tel``: already built for it)."""
         if n <= 0:
             return
-        t0 = time.perf_counter()
-        frame = encode_event("telemetry", self.sim.telemetry() if tel is None else tel)
-        self.timing["telemetry"] += time.perf_counter() - t0
-        self._send(frame, n)
+        self._send(self._encode_telemetry(tel), n)
         self.telemetries_sent += n
 
     def close(self) -> None:
@@ -340,8 +352,10 @@ class SimClient:
         self.stalled = False
         self.disconnected = False
 
-        pending = 0  # telemetries sent and not yet answered
+        pending = 0  # telemetries sent (or held) and not yet answered
         queued = 0  # handled events whose telemetry goes out with the next frame
+        held = 0  # telemetries of this frame held until its first one is answered (predict)
+        held_text = ""
         last_msg = time.monotonic()
         next_ping = time.monotonic() + self.ping_interval
         grace_start: float | None = None
@@ -382,7 +396,13 @@ class SimClient:
                         if writer is not None:
                             self._record(writer, start_stamp)
                         timing["callback"] += pc() - t3
-                        self._send_telemetry(queued, tel)
+                        if self.predict and queued > 1:
+                            held_text = self._encode_telemetry(tel)
+                            self._send(held_text)
+                            self.telemetries_sent += 1
+                            held = queued - 1
+                        else:
+                            self._send_telemetry(queued, tel)
                         pending, queued = queued, 0
                         last_msg = time.monotonic()
                         continue
@@ -431,7 +451,17 @@ class SimClient:
                 elif pkt.kind == "event":
                     last_msg = time.monotonic()  # pings do not count as progress
                     self.events_received += 1
+                    before = pending
                     pending, queued = self._handle_event(pkt.name or "", pkt.data, pending, queued)
+                    if held and pending < before:  # the frame's first telemetry is answered
+                        self._send(held_text, held)
+                        self.telemetries_sent += held
+                        held = 0
+                        if pending > 0:
+                            t1 = pc()
+                            sim.predict()
+                            timing["predict"] += pc() - t1
+                            t0 += pc() - t1  # not 'handle
                 elif pkt.kind == "invalid":
                     self.invalid_packets += 1
                     logger.debug("invalid packet ignored: %s (%s)", msg[:80], pkt.detail)
@@ -439,6 +469,12 @@ class SimClient:
                     logger.debug("packet ignored: %s (%s)", msg[:80], pkt.detail)
                 timing["handle"] += pc() - t0
         finally:
+            if held and not self.disconnected:  # they go out, as without prediction
+                try:
+                    self._send(held_text, held)
+                    self.telemetries_sent += held
+                except OSError as exc:  # pragma: no cover - the server just went away
+                    logger.debug("could not send the held telemetries: %s", exc)
             if writer is not None:
                 writer.close()
             # blocked waiting for the server is not receiving work
@@ -509,6 +545,7 @@ class SimClient:
             "warnings": info["warnings"],
             "final_pose": {"x": info["x"], "y": info["y"], "yaw": info["yaw"]},
             "wall_time": round(getattr(self, "wall_time", 0.0), 3),
+            "predicted_frames": {"rendered": sim.predictions, "used": sim.predictions_used},
             "timing_ms_per_frame": {k: round(v * 1e3 / max(1, sim.frame), 4) for k, v in self.timing.items()},
         }
         if rep["frozen_forever"]:

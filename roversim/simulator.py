@@ -189,6 +189,9 @@ class RoverSim:
         self.dynamics = RoverDynamics(nav, cells_per_m=Renderer.FINE)
         self.np_random = np.random.default_rng()
         self._image_cache: tuple[int, bytes] | None = None
+        self._predicted: tuple[tuple, bytes] | None = None  # (render inputs, JPEG), see predict()
+        self.predictions = 0  # frames rendered ahead by predict()
+        self.predictions_used = 0  # ... whose image was the one the frame needed
         self.samples: list[Sample] = []
         self.reset()
 
@@ -230,6 +233,8 @@ class RoverSim:
         self.time_stuck = 0.0
         self.warnings: list[str] = []
         self._image_cache = None
+        self._predicted = None
+        self.predictions = self.predictions_used = 0
         self._update_obstacles()
         self._update_near()
         return self.telemetry(), self.info()
@@ -345,15 +350,55 @@ class RoverSim:
     def _render_samples(self) -> list[tuple[float, float, float]]:
         return [(s.x, s.y, s.diameter) for s in self.samples if s is not self._pickup_sample]
 
+    def _render_inputs(self) -> tuple:
+        """Everything ``Renderer.render`` is given for the current state (it depends on nothing
+        else): ``(x, y, yaw, pitch, roll, samples)``."""
+        d = self.dynamics
+        return (d.x, d.y, d.yaw, d.pitch, self._renderer_roll(), tuple(self._render_samples()))
+
     def image_jpeg(self) -> bytes:
-        """The current frame's camera JPEG (q75), rendered once per frame."""
+        """The current frame's camera JPEG (q75), rendered once per frame (or ahead of time by
+        :meth:`predict`, if its render inputs are exactly this frame's)."""
         if self.renderer is None:
             return b""
         if self._image_cache is None or self._image_cache[0] != self.frame:
-            d = self.dynamics
-            jpeg = self.renderer.render_jpeg(d.x, d.y, d.yaw, d.pitch, self._renderer_roll(), samples=self._render_samples())
+            inputs = self._render_inputs()
+            predicted, self._predicted = self._predicted, None
+            if predicted is not None and predicted[0] == inputs:
+                jpeg = predicted[1]
+                self.predictions_used += 1
+            else:
+                x, y, yaw, pitch, roll, samples = inputs
+                jpeg = self.renderer.render_jpeg(x, y, yaw, pitch, roll, samples=list(samples))
             self._image_cache = (self.frame, jpeg)
         return self._image_cache[1]
+
+    def predict(self) -> bool:
+        """Render ahead the frame :meth:`advance` would give from the current state (the last
+        command kept), then put everything back as it was; returns whether it rendered.
+
+        The next :meth:`image_jpeg` uses that JPEG only if the frame's render inputs turn out
+        to be exactly the predicted ones (float for float), so the images and everything else
+        are the same as without prediction; the simulator client calls this while the
+        autopilot still works on the frame's other telemetries (the repeated frames usually
+        get the same command).
+        """
+        if self.renderer is None:
+            return False
+        d = self.dynamics
+        sim_state, dyn_state = self.__dict__.copy(), d.__dict__.copy()
+        try:
+            self.advance()  # rebinds attributes only: a shallow copy restores everything
+            inputs = self._render_inputs()
+        finally:
+            self.__dict__.clear()
+            self.__dict__.update(sim_state)
+            d.__dict__.clear()
+            d.__dict__.update(dyn_state)
+        x, y, yaw, pitch, roll, samples = inputs
+        self._predicted = (inputs, self.renderer.render_jpeg(x, y, yaw, pitch, roll, samples=list(samples)))
+        self.predictions += 1
+        return True
 
     def render(self) -> np.ndarray:
         """The camera frame (160, 320, 3) uint8 RGB at the current pose."""

@@ -1,0 +1,69 @@
+"""SimClient's prediction (the first telemetry of a frame goes out alone, the others once it
+is answered, the next frame rendered ahead meanwhile) changes nothing the server sees: the
+same telemetries, byte for byte, in the same order, with commands that differ between the
+chains of a frame (so some predictions miss), pickups and a 3-chain start."""
+from __future__ import annotations
+
+import math
+
+from test_client import MiniEngineIOServer, make_client, world  # noqa: F401 (fixture)
+
+from roversim.simulator import RoverSim
+
+
+def varied_reply(n: int, text: str) -> list[str]:
+    """A command per telemetry index: mostly the same for the chains of a frame, sometimes
+    not; a pickup now and then."""
+    if not text.startswith('42["telemetry"'):
+        return []
+    if n % 97 == 0:
+        return ['42["pickup"]']
+    frame = n // 3
+    steer = round(15 * math.sin(frame / 7.0), 3)
+    if n % 11 == 0:
+        steer = -steer  # this chain disagrees: the prediction made after it misses
+    throttle = "0.6" if (frame // 40) % 3 else "-0.3"
+    return [f'42["data",{{"throttle":"{throttle}","brake":"0","steering_angle":"{steer}"}}]']
+
+
+def run(world, predict: bool) -> tuple[list[str], dict, RoverSim]:
+    server = MiniEngineIOServer(varied_reply, on_open=['42["data",{"throttle":"0","brake":"0","steering_angle":"0"}]'])
+    client = make_client(world, server.port, connect_events=1, renderer=None, predict=predict)
+    report = client.run(4.0)
+    server.close()
+    assert not server.errors
+    return [t for t in server.received if t.startswith("42")], report, client.sim
+
+
+def test_prediction_changes_nothing_the_server_sees(world):
+    plain, rep_plain, sim_plain = run(world, predict=False)
+    fast, rep_fast, sim_fast = run(world, predict=True)
+    assert rep_plain["completed"] and rep_fast["completed"] and rep_fast["frames"] == 120
+    assert rep_plain["telemetries_sent"] == rep_fast["telemetries_sent"] == 2 + 3 * 120
+    assert fast == plain  # every telemetry, image included, in the same order
+    assert sim_fast.info() == sim_plain.info()
+    used, rendered = rep_fast["predicted_frames"]["used"], rep_fast["predicted_frames"]["rendered"]
+    assert rep_plain["predicted_frames"] == {"rendered": 0, "used": 0}
+    assert 0.5 * 119 < used < rendered <= 119  # most hit; the disagreeing chains make some miss
+
+
+def test_predict_restores_the_state(world):
+    sim = RoverSim(world)
+    sim.reset(seed=4)
+    sim.command = (0.8, 0.0, 7.5)
+    for _ in range(5):
+        sim.advance()
+    before = dict(vars(sim)), dict(vars(sim.dynamics))
+    assert sim.predict()
+    after = dict(vars(sim)), dict(vars(sim.dynamics))
+    changed = {k for k in before[0] if before[0][k] is not after[0][k]} - {"_predicted", "predictions"}
+    assert not changed and all(before[1][k] is after[1][k] for k in before[1])
+    predicted = sim._predicted[1]
+    sim.advance()
+    assert sim.image_jpeg() == predicted and sim.predictions_used == 1
+    fresh = RoverSim(world, renderer=sim.renderer)
+    fresh.reset(seed=4)
+    fresh.command = (0.8, 0.0, 7.5)
+    for _ in range(6):
+        fresh.advance()
+    assert fresh.image_jpeg() == predicted  # what rendering the frame itself gives
