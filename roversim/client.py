@@ -15,10 +15,12 @@ Protocol as Unity does it:
   handler that throws (:class:`~roversim.wire.UnityHandlerError`) emits none (counted, logged);
   unknown events (``get_samples``) are ignored without a reply.
 
-Deterministic lock-step (our choice; Unity's real frame pacing is wall-clock): the telemetries
-of a frame are sent together; the simulation advances one frame once every outstanding
-telemetry has been answered, and the events handled meanwhile each get one telemetry of the
-*next* frame. Events beyond the outstanding count (the Udacity starter's connect-time ``data``)
+Deterministic lock-step (our choice; Unity's real frame pacing is wall-clock): the simulation
+advances one frame once every outstanding telemetry has been answered, and the events handled
+meanwhile each get one telemetry of the *next* frame. From frame 1 on the first telemetry of a
+frame goes out at once and the others as soon as it is answered (``predict``; with
+``predict=False`` all together): the server sees the same messages in the same order either
+way, and the client renders the next frame ahead while the server works on the others. Events beyond the outstanding count (the Udacity starter's connect-time ``data``)
 are handled in the current frame; in frame 0 the client waits until ``connect_events`` such
 extra events arrived or ``connect_grace`` s of wall time passed, so the starter server yields
 3 chains per frame as with the real simulator.
@@ -236,6 +238,8 @@ class SimClient:
             held back behind the others, and the rendering overlaps its work on them.
     """
 
+    HOLD_TIMEOUT = 0.5  #: s of wall time the other telemetries of a frame wait for the first's answer
+
     def __init__(
         self,
         sim: RoverSim,
@@ -356,6 +360,7 @@ class SimClient:
         queued = 0  # handled events whose telemetry goes out with the next frame
         held = 0  # telemetries of this frame held until its first one is answered (predict)
         held_text = ""
+        held_since = 0.0
         last_msg = time.monotonic()
         next_ping = time.monotonic() + self.ping_interval
         grace_start: float | None = None
@@ -401,6 +406,7 @@ class SimClient:
                             self._send(held_text)
                             self.telemetries_sent += 1
                             held = queued - 1
+                            held_since = time.monotonic()
                         else:
                             self._send_telemetry(queued, tel)
                         pending, queued = queued, 0
@@ -420,6 +426,16 @@ class SimClient:
                     logger.warning(self.stop_reason)
                     break
                 wait = poll
+                if held:
+                    # A server that never answers the first telemetry (a broken chain) must not
+                    # keep the others from going out: after HOLD_TIMEOUT they go anyway.
+                    if now - held_since >= self.HOLD_TIMEOUT:
+                        logger.debug("first telemetry of frame %d unanswered; sending the others", sim.frame)
+                        self._send(held_text, held)
+                        self.telemetries_sent += held
+                        held = 0
+                    else:
+                        wait = min(wait, self.HOLD_TIMEOUT - (now - held_since))
                 if grace_start is not None and sim.frame == 0:
                     wait = min(poll, max(0.0, grace_start + self.connect_grace - now) + 1e-3)
                 t0 = pc()

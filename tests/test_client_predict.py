@@ -67,3 +67,26 @@ def test_predict_restores_the_state(world):
     for _ in range(6):
         fresh.advance()
     assert fresh.image_jpeg() == predicted  # what rendering the frame itself gives
+
+
+def test_unanswered_first_telemetry_does_not_hold_back_the_others(world):
+    """A server that never answers some telemetry: the frame's other telemetries still go out
+    (after HOLD_TIMEOUT), so the server gets what it gets without prediction; lock-step then
+    waits for the lost answer in both cases, until the stall timeout."""
+    def reply(n: int, text: str) -> list[str]:
+        if not text.startswith('42["telemetry"'):
+            return []
+        return [] if n == 5 else ['42["data",{"throttle":"0.5","brake":"0","steering_angle":"0"}]']
+
+    results = []
+    for predict in (False, True):
+        server = MiniEngineIOServer(reply)
+        client = make_client(world, server.port, connect_events=0, predict=predict, stall_timeout=2.0)
+        report = client.run(0.5)
+        server.close()
+        results.append((report["completed"], report["frames"], report["telemetries_sent"],
+                        [t for t in server.received if t.startswith("42")]))
+    assert results[0] == results[1]
+    completed, frames, sent, received = results[0]
+    assert not completed and frames == 2 and sent == 6  # T5, the first of frame 2, is never answered...
+    assert len(received) == 6  # ... and T6 went out all the same
