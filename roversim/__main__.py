@@ -11,6 +11,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -53,9 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stall-timeout", type=float, default=10.0,
                    help="wall-clock seconds without an answer before the run stops as stalled (default %(default)s)")
     p.add_argument("--no-predict", action="store_true",
+                   default=os.environ.get("ROVERSIM_PREDICT", "1").lower() in ("0", "off", "no"),
                    help="send all the telemetries of a frame at once and render only when the frame "
                    "is due (by default the first goes out alone, the others once it is answered, and "
-                   "the next frame is rendered ahead meanwhile; same run, less wall time)")
+                   "the next frame is rendered ahead meanwhile: the same run in less wall time when "
+                   "a core is free; ROVERSIM_PREDICT=0 in the environment sets this too, e.g. for "
+                   "rover_drive.py --sim)")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr (-vv for debug)")
     return p
 
