@@ -39,8 +39,6 @@ REPO = Path(__file__).resolve().parents[1]
 UDACITY = REPO.parent / "shared" / "udacity"
 METRICS = ("mapped_percent", "fidelity_percent", "rocks_located", "rocks_collected",
            "distance_driven", "time_stuck", "distance_from_start", "speedup")
-#: report fields that depend on the machine, not on the mission
-NOT_MISSION = ("wall_time", "speedup", "sim_timing_ms_per_frame", "snapshot")
 
 _progress_queue: Any = None  # in a worker: where its mission's progress goes
 
@@ -98,6 +96,8 @@ def run_line(world: str, seed: int, report: dict) -> str:
             f"collected {report['rocks_collected']}  driven {report['distance_driven']:6.1f} m  "
             f"stuck {report['time_stuck']:5.1f} s  from start "
             f"{report['distance_from_start']:5.1f} m  {report['speedup']:.2f}x real time"
+            + (f"  (CPU ms/frame: server {cpu['server']:.2f}, simulator {cpu['simulator']:.2f})"
+               if (cpu := report.get("cpu_ms_per_frame")) else "")
             + ("  PASS" if report["passes_udacity_bar"] else ""))
 
 

@@ -20,6 +20,7 @@ import argparse
 import json
 import logging
 import os
+import resource
 import signal
 import sys
 import tempfile
@@ -144,6 +145,8 @@ def run_mission(args: argparse.Namespace) -> dict:
     interrupted = False
     progress: dict = {}
     started = time.monotonic()
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu1 = None
 
     def stop_early(signum, frame):
         nonlocal interrupted
@@ -175,6 +178,7 @@ def run_mission(args: argparse.Namespace) -> dict:
                      f"located {stats.located} " if stats else "")
                     + f"collected {progress.get('samples_collected', 0)}", refresh=True)
         returncode = proc.wait()
+        cpu1 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -235,6 +239,9 @@ def run_mission(args: argparse.Namespace) -> dict:
         "speedup": round(sim_time / wall, 2) if wall > 0 else 0.0,
         # where the simulator process's wall time went, ms per frame ("wait" = the server)
         "sim_timing_ms_per_frame": sim_report.get("timing_ms_per_frame"),
+        # CPU time (user + system) of this process (the server) and of the simulator, ms per
+        # frame: unlike the wall time, hardly affected by other load on the machine
+        "cpu_ms_per_frame": _cpu_per_frame(cpu0, cpu1, int(sim_report.get("frames", 0))),
         "completed": bool(sim_report.get("completed", False)) and not interrupted,
         "snapshot": str(snapshot),
         "video": str(args.video) if args.video else None,
@@ -245,6 +252,18 @@ def run_mission(args: argparse.Namespace) -> dict:
                                     and report["fidelity_percent"] >= 60
                                     and report["rocks_located"] >= 1)
     return report
+
+
+def _cpu_per_frame(before: tuple, after: tuple | None, frames: int) -> dict | None:
+    """CPU ms per frame of the server (this process) and of the simulator (the child)."""
+    if after is None or frames <= 0:
+        return None
+
+    def cpu(r: Any) -> float:
+        return r.ru_utime + r.ru_stime
+
+    return {"server": round((cpu(after[0]) - cpu(before[0])) * 1e3 / frames, 3),
+            "simulator": round((cpu(after[1]) - cpu(before[1])) * 1e3 / frames, 3)}
 
 
 def run_mission_from_args(args: argparse.Namespace) -> int:

@@ -9,7 +9,7 @@ import sys
 from conftest import REPO
 
 BENCH = REPO / "benchmarks" / "bench_mission.py"
-NOT_MISSION = ("wall_time", "speedup", "sim_timing_ms_per_frame", "snapshot")
+NOT_MISSION = ("wall_time", "speedup", "sim_timing_ms_per_frame", "cpu_ms_per_frame", "snapshot")
 
 
 def sweep(tmp_path, jobs: int) -> dict:
