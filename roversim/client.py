@@ -83,6 +83,7 @@ class _RawWebSocket:
     """
 
     RECV_SIZE = 1 << 18
+    SEND_TIMEOUT = 10.0  #: s
 
     def __init__(self, sock: socket.socket) -> None:
         self.sock = sock
@@ -95,21 +96,23 @@ class _RawWebSocket:
         self.waited = 0.0
 
     # ------------------------------------------------------------------ writing
-    def send_texts(self, texts: list[str]) -> None:
-        """Send each text as one masked frame, all in one write."""
-        data = b"".join(ws_client_frame(t.encode("utf-8"), WS_TEXT) for t in texts)
-        self._sendall(data)
+    def send_text(self, text: str, copies: int = 1) -> None:
+        """Send ``text`` as ``copies`` masked frames (a fresh mask key each), in one write."""
+        payload = text.encode("utf-8")
+        self._sendall(b"".join(ws_client_frame(payload, WS_TEXT) for _ in range(copies)))
 
     def send_frame(self, payload: bytes, opcode: int) -> None:
         self._sendall(ws_client_frame(payload, opcode))
 
     def _sendall(self, data: bytes) -> None:
+        """Write all of ``data``; TimeoutError if the peer takes nothing for SEND_TIMEOUT s."""
         view = memoryview(data)
         while view:
             try:
                 n = self.sock.send(view)
             except BlockingIOError:
-                select.select([], [self.sock], [], 5.0)
+                if not select.select([], [self.sock], [], self.SEND_TIMEOUT)[1]:
+                    raise TimeoutError(f"the server took no data for {self.SEND_TIMEOUT:g} s") from None
                 continue
             view = view[n:]
 
@@ -302,7 +305,7 @@ class SimClient:
     def _send(self, text: str, copies: int = 1) -> None:
         assert self.ws is not None
         t0 = time.perf_counter()
-        self.ws.send_texts([text] * copies)
+        self.ws.send_text(text, copies)
         self.timing["send"] += time.perf_counter() - t0
         for _ in range(copies):
             if len(self.sent_frames) < 200:
