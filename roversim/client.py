@@ -42,7 +42,6 @@ from __future__ import annotations
 import datetime as _dt
 import logging
 import math
-import os
 import select
 import socket
 import struct

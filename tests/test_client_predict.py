@@ -6,9 +6,16 @@ from __future__ import annotations
 
 import math
 
-from test_client import MiniEngineIOServer, make_client, world  # noqa: F401 (fixture)
+import pytest
+from test_client import MiniEngineIOServer, make_client
 
 from roversim.simulator import RoverSim
+from roversim.world import World
+
+
+@pytest.fixture(scope="module")
+def world() -> World:
+    return World.default()
 
 
 def varied_reply(n: int, text: str) -> list[str]:
