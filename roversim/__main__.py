@@ -19,6 +19,12 @@ from typing import Any
 logger = logging.getLogger("roversim")
 
 
+def _env_predict() -> str:
+    value = os.environ.get("ROVERSIM_PREDICT", "auto").strip().lower()
+    value = {"1": "on", "yes": "on", "true": "on", "0": "off", "no": "off", "false": "off"}.get(value, value)
+    return value if value in ("auto", "on", "off") else "auto"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m roversim",
@@ -53,13 +59,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wall-clock seconds to keep retrying the connection, like Unity (default %(default)s)")
     p.add_argument("--stall-timeout", type=float, default=10.0,
                    help="wall-clock seconds without an answer before the run stops as stalled (default %(default)s)")
-    p.add_argument("--no-predict", action="store_true",
-                   default=os.environ.get("ROVERSIM_PREDICT", "1").lower() in ("0", "off", "no"),
-                   help="send all the telemetries of a frame at once and render only when the frame "
-                   "is due (by default the first goes out alone, the others once it is answered, and "
-                   "the next frame is rendered ahead meanwhile: the same run in less wall time when "
-                   "a core is free; ROVERSIM_PREDICT=0 in the environment sets this too, e.g. for "
-                   "rover_drive.py --sim)")
+    p.add_argument("--predict", choices=["auto", "on", "off"],
+                   default=_env_predict(),
+                   help="on: a frame's first telemetry goes out alone, the others once it is answered, "
+                   "and the next frame is rendered ahead meanwhile (less wall time when a core is "
+                   "free); off: all at once, rendering when the frame is due; auto: measure both "
+                   "during the run and keep the faster. The run is the same either way. Default: "
+                   "$ROVERSIM_PREDICT (which reaches the simulator of rover_drive.py --sim), else "
+                   "%(default)s")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr (-vv for debug)")
     return p
 
@@ -104,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
             }), flush=True)
 
     client = SimClient(sim, args.host, args.port, connect_timeout=args.connect_timeout,
-                       stall_timeout=args.stall_timeout, predict=not args.no_predict)
+                       stall_timeout=args.stall_timeout,
+                       predict={"on": True, "off": False}.get(args.predict, "auto"))
     try:
         client.connect()
     except ConnectionError as exc:

@@ -237,10 +237,16 @@ class SimClient:
             just received (:meth:`RoverSim.predict`), used only if it is exactly the frame
             the final command gives. The server sees the same messages in the same order and
             answers alike, so the run is the same; its answer to the first telemetry is not
-            held back behind the others, and the rendering overlaps its work on them.
+            held back behind the others, and the rendering overlaps its work on them. That
+            pays when a core is free; on a loaded machine the extra hand-off per frame can
+            cost more, so ``"auto"`` (default) measures the wall time per frame both ways in
+            blocks of ``PREDICT_BLOCK`` frames and keeps the faster (trying the other every
+            ``PREDICT_EXPLORE`` blocks). Which way a frame goes never changes the run.
     """
 
     HOLD_TIMEOUT = 0.5  #: s of wall time the other telemetries of a frame wait for the first's answer
+    PREDICT_BLOCK = 60  #: frames per measurement block of predict="auto"
+    PREDICT_EXPLORE = 5  #: predict="auto" tries the slower way again every this many blocks
 
     def __init__(
         self,
@@ -253,7 +259,7 @@ class SimClient:
         ping_interval: float = 25.0,
         connect_grace: float = 2.0,
         connect_events: int = 1,
-        predict: bool = True,
+        predict: bool | str = "auto",
     ) -> None:
         self.sim = sim
         self.url = client_url(host, port)
@@ -263,6 +269,8 @@ class SimClient:
         self.ping_interval = ping_interval
         self.connect_grace = connect_grace
         self.connect_events = connect_events
+        if predict not in (True, False, "auto"):
+            raise ValueError(f"predict must be True, False or 'auto', not {predict!r}")
         self.predict = predict
         self.ws: _RawWebSocket | None = None
         self._reset_counters()
@@ -363,6 +371,11 @@ class SimClient:
         held = 0  # telemetries of this frame held until its first one is answered (predict)
         held_text = ""
         held_since = 0.0
+        predicting = self.predict is not False  # the way this block of frames goes
+        block_t0 = time.perf_counter()
+        block_ms: dict[bool, float | None] = {True: None, False: None}  # wall ms per frame
+        blocks = 0
+        self.predicting_frames = 0
         last_msg = time.monotonic()
         next_ping = time.monotonic() + self.ping_interval
         grace_start: float | None = None
@@ -389,6 +402,17 @@ class SimClient:
                         ready = extra >= self.connect_events or now - grace_start >= self.connect_grace
                     if ready:
                         t0 = pc()
+                        if self.predict == "auto" and sim.frame and sim.frame % self.PREDICT_BLOCK == 0:
+                            ms = (t0 - block_t0) * 1e3 / self.PREDICT_BLOCK
+                            old = block_ms[predicting]
+                            block_ms[predicting] = ms if old is None else 0.5 * (old + ms)
+                            blocks += 1
+                            other = not predicting
+                            if block_ms[other] is None or blocks % self.PREDICT_EXPLORE == 0:
+                                predicting = other
+                            else:
+                                predicting = block_ms[True] <= block_ms[False]
+                            block_t0 = t0
                         sim.advance()
                         t1 = pc()
                         sim.image_jpeg()  # rendered once per frame, cached for telemetry()
@@ -403,7 +427,8 @@ class SimClient:
                         if writer is not None:
                             self._record(writer, start_stamp)
                         timing["callback"] += pc() - t3
-                        if self.predict and queued > 1:
+                        if predicting and queued > 1:
+                            self.predicting_frames += 1
                             held_text = self._encode_telemetry(tel)
                             self._send(held_text)
                             self.telemetries_sent += 1
@@ -500,6 +525,7 @@ class SimClient:
             timing["receive"] -= timing["wait"]
             self.close()
         self.wall_time = time.monotonic() - wall0
+        self.predict_ms_per_frame = {"on": block_ms[True], "off": block_ms[False]}
         # sends inside 'handle' (pongs, the 'open' telemetry) are counted as 'send' only
         timing["other"] = max(0.0, self.wall_time - sum(v for k, v in timing.items() if k != "other"))
         return self.report(start_xy)
@@ -563,7 +589,9 @@ class SimClient:
             "warnings": info["warnings"],
             "final_pose": {"x": info["x"], "y": info["y"], "yaw": info["yaw"]},
             "wall_time": round(getattr(self, "wall_time", 0.0), 3),
-            "predicted_frames": {"rendered": sim.predictions, "used": sim.predictions_used},
+            "predicted_frames": {"mode": str(self.predict), "frames": getattr(self, "predicting_frames", 0),
+                                 "rendered": sim.predictions, "used": sim.predictions_used,
+                                 "block_ms_per_frame": getattr(self, "predict_ms_per_frame", None)},
             "timing_ms_per_frame": {k: round(v * 1e3 / max(1, sim.frame), 4) for k, v in self.timing.items()},
         }
         if rep["frozen_forever"]:

@@ -50,8 +50,21 @@ def test_prediction_changes_nothing_the_server_sees(world):
     assert fast == plain  # every telemetry, image included, in the same order
     assert sim_fast.info() == sim_plain.info()
     used, rendered = rep_fast["predicted_frames"]["used"], rep_fast["predicted_frames"]["rendered"]
-    assert rep_plain["predicted_frames"] == {"rendered": 0, "used": 0}
+    assert (rep_plain["predicted_frames"]["rendered"], rep_plain["predicted_frames"]["used"]) == (0, 0)
     assert 0.5 * 119 < used < rendered <= 119  # most hit; the disagreeing chains make some miss
+
+
+def test_auto_prediction_switches_ways_and_changes_nothing(world, monkeypatch):
+    from roversim.client import SimClient
+
+    monkeypatch.setattr(SimClient, "PREDICT_BLOCK", 10)
+    monkeypatch.setattr(SimClient, "PREDICT_EXPLORE", 2)
+    plain, rep_plain, sim_plain = run(world, predict=False)
+    auto, rep_auto, sim_auto = run(world, predict="auto")
+    assert auto == plain and sim_auto.info() == sim_plain.info()
+    p = rep_auto["predicted_frames"]
+    assert p["mode"] == "auto" and 0 < p["frames"] < 119  # both ways were used
+    assert p["block_ms_per_frame"]["on"] > 0 and p["block_ms_per_frame"]["off"] > 0
 
 
 def test_predict_restores_the_state(world):
