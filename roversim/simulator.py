@@ -87,6 +87,7 @@ def _cached(kind: str, key: tuple, build: Callable[[], T]) -> T:
     try:
         with open(path, "rb") as f:
             value = pickle.load(f)
+        os.utime(path)  # recently used: kept by the eviction below
         logger.debug("%s loaded from %s", kind, path)
         return value
     except FileNotFoundError:
