@@ -20,9 +20,9 @@ logger = logging.getLogger("roversim")
 
 
 def _env_predict() -> str:
-    value = os.environ.get("ROVERSIM_PREDICT", "auto").strip().lower()
+    value = os.environ.get("ROVERSIM_PREDICT", "off").strip().lower()
     value = {"1": "on", "yes": "on", "true": "on", "0": "off", "no": "off", "false": "off"}.get(value, value)
-    return value if value in ("auto", "on", "off") else "auto"
+    return value if value in ("auto", "on", "off") else "off"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -63,10 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
                    default=_env_predict(),
                    help="on: a frame's first telemetry goes out alone, the others once it is answered, "
                    "and the next frame is rendered ahead meanwhile (less wall time when a core is "
-                   "free); off: all at once, rendering when the frame is due; auto: measure both "
-                   "during the run and keep the faster. The run is the same either way. Default: "
-                   "$ROVERSIM_PREDICT (which reaches the simulator of rover_drive.py --sim), else "
-                   "%(default)s")
+                   "free, more on a loaded machine); off: all at once, rendering when the frame is "
+                   "due; auto: time both during the run and keep the faster. The run is the same "
+                   "either way. Default: $ROVERSIM_PREDICT (which reaches the simulator of "
+                   "rover_drive.py --sim), else off")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr (-vv for debug)")
     return p
 

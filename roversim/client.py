@@ -18,8 +18,8 @@ Protocol as Unity does it:
 Deterministic lock-step (our choice; Unity's real frame pacing is wall-clock): the simulation
 advances one frame once every outstanding telemetry has been answered, and the events handled
 meanwhile each get one telemetry of the *next* frame. From frame 1 on the first telemetry of a
-frame goes out at once and the others as soon as it is answered (``predict``; with
-``predict=False`` all together): the server sees the same messages in the same order either
+frame can go out at once and the others as soon as it is answered (``predict``; by
+default all together): the server sees the same messages in the same order either
 way, and the client renders the next frame ahead while the server works on the others. Events beyond the outstanding count (the Udacity starter's connect-time ``data``)
 are handled in the current frame; in frame 0 the client waits until ``connect_events`` such
 extra events arrived or ``connect_grace`` s of wall time passed, so the starter server yields
@@ -238,10 +238,12 @@ class SimClient:
             the final command gives. The server sees the same messages in the same order and
             answers alike, so the run is the same; its answer to the first telemetry is not
             held back behind the others, and the rendering overlaps its work on them. That
-            pays when a core is free; on a loaded machine the extra hand-off per frame can
-            cost more, so ``"auto"`` (default) measures the wall time per frame both ways in
-            blocks of ``PREDICT_BLOCK`` frames and keeps the faster (trying the other every
-            ``PREDICT_EXPLORE`` blocks). Which way a frame goes never changes the run.
+            can pay when a core is free; on a loaded machine the two extra hand-offs per
+            frame cost more (measured: 15-30 % slower at load 12-20 on 2 cores), hence off by
+            default. ``"auto"`` times the frames both ways in blocks of ``PREDICT_BLOCK`` and
+            keeps the faster (trying the other every ``PREDICT_EXPLORE`` blocks); under heavy
+            load its measurements are too noisy to choose well. Which way a frame goes never
+            changes the run.
     """
 
     HOLD_TIMEOUT = 0.5  #: s of wall time the other telemetries of a frame wait for the first's answer
@@ -259,7 +261,7 @@ class SimClient:
         ping_interval: float = 25.0,
         connect_grace: float = 2.0,
         connect_events: int = 1,
-        predict: bool | str = "auto",
+        predict: bool | str = False,
     ) -> None:
         self.sim = sim
         self.url = client_url(host, port)
