@@ -20,7 +20,6 @@ internally (``Command.unity_steering_angle``); rover-level code uses ``Command.s
 from __future__ import annotations
 
 import base64
-import json
 import logging
 import math
 import os
@@ -355,40 +354,12 @@ class _RawParser:
         return num
 
 
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"not JSON: {name}")
-
-
-_JSON = json.JSONDecoder(parse_float=JsonNumber, parse_int=JsonNumber, parse_constant=_reject_constant)
-
-
-def _json_loads(text: str) -> Any:
-    value, end = _JSON.raw_decode(text, _skip_ws(text))
-    if _skip_ws(text, end) != len(text):
-        raise ValueError("trailing characters after JSON")
-    return value
-
-
-def _skip_ws(text: str, i: int = 0) -> int:
-    n = len(text)
-    while i < n and text[i] in " \t\r\n":
-        i += 1
-    return i
-
-
 def parse_unity_json(text: str) -> Any:
     """Parse JSON the way Unity's JSONObject keeps it (raw strings, numbers as JsonNumber).
 
-    Text without a backslash is standard JSON whose strings read the same raw or unescaped,
-    so the C parser of :mod:`json` gives the same result, much faster (the autopilot's
-    replies carry two ~30 kB insets); anything it rejects goes to the raw parser, which
-    decides (and raises) as before.
+    (:mod:`json`'s C parser is no faster here: it copies the ~55 kB of inset strings character
+    by character, where the raw parser finds their ends with ``str.find``.)
     """
-    if "\\" not in text:
-        try:
-            return _json_loads(text)
-        except ValueError:
-            pass
     p = _RawParser(text)
     v = p.value()
     p.ws()

@@ -1,6 +1,5 @@
 """The fast paths of roversim.wire give exactly what the reference implementations give:
-N4/N2 formatting (integer arithmetic vs Decimal), JSON parsing (json's C parser vs the raw
-JSONObject-style parser) and the RFC 6455 framing."""
+N4/N2 formatting (integer arithmetic vs Decimal) and the RFC 6455 framing."""
 from __future__ import annotations
 
 import math
@@ -9,8 +8,8 @@ import random
 
 import pytest
 
-from roversim.wire import (WS_BINARY, WS_TEXT, WsFrameReader, _format_n_decimal, _RawParser,
-                           format_n, parse_unity_json, telemetry_dict, ws_client_frame, ws_mask)
+from roversim.wire import (WS_BINARY, WS_TEXT, WsFrameReader, _format_n_decimal, format_n,
+                           telemetry_dict, ws_client_frame, ws_mask)
 
 
 def values(n: int = 20000, seed: int = 1) -> list[float]:
@@ -62,42 +61,6 @@ def test_telemetry_dict_caches_give_the_same_strings():
         assert first["samples_x"] == ";".join(_format_n_decimal(s[0], 2, locale) for s in kw["samples"])
         assert first["speed"] == _format_n_decimal(1.23456, 4, locale)
     assert telemetry_dict(**{**kw, "samples": []})["samples_x"] == ""
-
-
-def raw(text: str):
-    p = _RawParser(text)
-    v = p.value()
-    p.ws()
-    if p.i != len(p.s):
-        raise ValueError("trailing characters after JSON")
-    return v
-
-
-def shape(v):
-    if isinstance(v, dict):
-        return {k: shape(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [shape(x) for x in v]
-    return (type(v).__name__, v)
-
-
-@pytest.mark.parametrize("text", [
-    '{"a":"1"}', ' {"a" : 1.5e3 , "b":[1,2,"x"]} ', '[1,]', '{"a":NaN}', '{"a":Infinity}', '{"a":01}',
-    '{"a":"b\\"c"}', '{"a":"x\ty"}', '{"a":true,"b":null,"c":false}', '', '  ', '{"a":-0}',
-    '{"a":+1}', '["data",{"steering_angle":"0.1","throttle":0.2}]', '{"a":"1"} x', '{"a":1.2.3}',
-    '{1:2}', '{"a":"\u00e9"}', '[]', '{}', '"str"', '{"a":-}', '[1 2]', '{"a":1.}', '{"a":"1","a":"2"}',
-    '["data",{"throttle":"0.2","inset_image1":"' + "A" * 40000 + '"}]',
-])
-def test_json_fast_path_matches_the_raw_parser(text):
-    try:
-        expected = ("ok", shape(raw(text)))
-    except ValueError:
-        expected = ("error",)
-    try:
-        got = ("ok", shape(parse_unity_json(text)))
-    except ValueError:
-        got = ("error",)
-    assert got == expected
 
 
 def test_ws_framing_round_trip():
