@@ -90,6 +90,8 @@ class _RawWebSocket:
         self.reader = WsFrameReader()
         self._poll = select.poll()
         self._poll.register(sock, select.POLLIN)
+        self._rbuf = bytearray(self.RECV_SIZE)  # recv_into: no 256 kB allocation per call
+        self._rview = memoryview(self._rbuf)
         self._fragments: list[bytes] = []
         self._fragment_opcode = WS_TEXT
         self.waited = 0.0
@@ -119,7 +121,7 @@ class _RawWebSocket:
     def _fill(self, timeout: float) -> bool:
         """Read what has arrived, waiting up to ``timeout`` s; False on timeout."""
         try:
-            data = self.sock.recv(self.RECV_SIZE)
+            n = self.sock.recv_into(self._rbuf)
         except BlockingIOError:
             t0 = time.perf_counter()
             ready = self._poll.poll(max(0.0, timeout) * 1000.0)
@@ -127,12 +129,12 @@ class _RawWebSocket:
             if not ready:
                 return False
             try:
-                data = self.sock.recv(self.RECV_SIZE)
+                n = self.sock.recv_into(self._rbuf)
             except BlockingIOError:  # pragma: no cover - spurious wake-up
                 return False
-        if not data:
+        if not n:
             raise _Closed("connection closed")
-        self.reader.feed(data)
+        self.reader.feed(self._rview[:n])
         return True
 
     def recv(self, timeout: float) -> str | bytes | None:

@@ -651,7 +651,8 @@ class WsFrameReader:
             i += 4
         if len(buf) < i + n:
             return None
-        payload = bytes(buf[i:i + n])
+        with memoryview(buf) as view:
+            payload = bytes(view[i:i + n])  # one copy
         self._pos = i + n
         if self._pos > 1 << 20 and self._pos * 2 > len(buf):  # keep the buffer small
             del buf[:self._pos]
