@@ -83,10 +83,15 @@ class _RawWebSocket:
 
     RECV_SIZE = 1 << 18
     SEND_TIMEOUT = 10.0  #: s
+    SEND_BUFFER = 1 << 19  #: bytes of socket send buffer asked for
 
     def __init__(self, sock: socket.socket) -> None:
         self.sock = sock
         sock.setblocking(False)
+        try:  # a frame's telemetries (~80 kB) fit: the write does not wait for the server to read
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.SEND_BUFFER)
+        except OSError:  # pragma: no cover - capped by the system; the default works too
+            pass
         self.reader = WsFrameReader()
         self._poll = select.poll()
         self._poll.register(sock, select.POLLIN)
