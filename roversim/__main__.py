@@ -11,11 +11,18 @@ import argparse
 import json
 import logging
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
 
 logger = logging.getLogger("roversim")
+
+
+def _env_predict() -> str:
+    value = os.environ.get("ROVERSIM_PREDICT", "off").strip().lower()
+    value = {"1": "on", "yes": "on", "true": "on", "0": "off", "no": "off", "false": "off"}.get(value, value)
+    return value if value in ("auto", "on", "off") else "off"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,6 +59,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wall-clock seconds to keep retrying the connection, like Unity (default %(default)s)")
     p.add_argument("--stall-timeout", type=float, default=10.0,
                    help="wall-clock seconds without an answer before the run stops as stalled (default %(default)s)")
+    p.add_argument("--predict", choices=["auto", "on", "off"],
+                   default=_env_predict(),
+                   help="on: a frame's first telemetry goes out alone, the others once it is answered, "
+                   "and the next frame is rendered ahead meanwhile (less wall time when a core is "
+                   "free, more on a loaded machine); off: all at once, rendering when the frame is "
+                   "due; auto: time both during the run and keep the faster. The run is the same "
+                   "either way. Default: $ROVERSIM_PREDICT (which reaches the simulator of "
+                   "rover_drive.py --sim), else off")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr (-vv for debug)")
     return p
 
@@ -65,13 +80,13 @@ def main(argv: list[str] | None = None) -> int:
         return 3
 
     from .client import SimClient
-    from .simulator import RoverSim
+    from .simulator import RoverSim, _cached
     from .world import World
 
     if args.world is not None:
         world = World.from_map_bw(args.world, args.spawn_points, seed=args.seed or 0)
     else:
-        world = World.default()
+        world = _cached("world", ("default",), World.default)  # generated: ~0.1 s
         if args.spawn_points is not None:
             logger.warning("--spawn-points is only used with --world")
     sim = RoverSim(world, fps=args.fps, locale=args.locale, separator=args.separator)
@@ -95,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
                 "collisions": info["collisions"], "frozen_forever": info["frozen_forever"],
             }), flush=True)
 
-    client = SimClient(sim, args.host, args.port, connect_timeout=args.connect_timeout, stall_timeout=args.stall_timeout)
+    client = SimClient(sim, args.host, args.port, connect_timeout=args.connect_timeout,
+                       stall_timeout=args.stall_timeout,
+                       predict={"on": True, "off": False}.get(args.predict, "auto"))
     try:
         client.connect()
     except ConnectionError as exc:

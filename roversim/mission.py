@@ -20,12 +20,13 @@ import argparse
 import json
 import logging
 import os
+import resource
 import signal
 import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -33,6 +34,11 @@ log = logging.getLogger("roversim.mission")
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = Path("runs") / "sim"
+
+#: Called with every progress line of the simulator (one a simulated second: ``sim_time``,
+#: ``frames``, ``distance``, ...), e.g. by ``benchmarks/bench_mission.py --jobs`` to drive one
+#: progress bar over missions running in other processes.
+progress_listeners: list[Callable[[dict], None]] = []
 
 
 def world_ground_truth(world_path: Path | None) -> np.ndarray:
@@ -145,6 +151,8 @@ def run_mission(args: argparse.Namespace) -> dict:
     interrupted = False
     progress: dict = {}
     started = time.monotonic()
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu1 = None
 
     def stop_early(signum, frame):
         nonlocal interrupted
@@ -162,6 +170,11 @@ def run_mission(args: argparse.Namespace) -> dict:
                 progress = json.loads(line)
             except ValueError:
                 continue
+            for listener in progress_listeners:
+                try:
+                    listener(progress)
+                except Exception:  # an observer must not stop the mission
+                    log.exception("progress listener failed")
             if bar is not None and "sim_time" in progress:
                 stats = next(iter(server.autopilots.values()), None)
                 stats = stats.stats if stats is not None else None
@@ -171,6 +184,7 @@ def run_mission(args: argparse.Namespace) -> dict:
                      f"located {stats.located} " if stats else "")
                     + f"collected {progress.get('samples_collected', 0)}", refresh=True)
         returncode = proc.wait()
+        cpu1 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -232,6 +246,11 @@ def run_mission(args: argparse.Namespace) -> dict:
         "fps": args.fps,
         "wall_time": round(wall, 2),
         "speedup": round(sim_time / wall, 2) if wall > 0 else 0.0,
+        # where the simulator process's wall time went, ms per frame ("wait" = the server)
+        "sim_timing_ms_per_frame": sim_report.get("timing_ms_per_frame"),
+        # CPU time (user + system) of this process (the server) and of the simulator, ms per
+        # frame: unlike the wall time, hardly affected by other load on the machine
+        "cpu_ms_per_frame": _cpu_per_frame(cpu0, cpu1, int(sim_report.get("frames", 0))),
         "completed": bool(sim_report.get("completed", False)) and not interrupted,
         "snapshot": str(snapshot),
         "video": str(args.video) if args.video else None,
@@ -242,6 +261,18 @@ def run_mission(args: argparse.Namespace) -> dict:
                                     and report["fidelity_percent"] >= 60
                                     and report["rocks_located"] >= 1)
     return report
+
+
+def _cpu_per_frame(before: tuple, after: tuple | None, frames: int) -> dict | None:
+    """CPU ms per frame of the server (this process) and of the simulator (the child)."""
+    if after is None or frames <= 0:
+        return None
+
+    def cpu(r: Any) -> float:
+        return r.ru_utime + r.ru_stime
+
+    return {"server": round((cpu(after[0]) - cpu(before[0])) * 1e3 / frames, 3),
+            "simulator": round((cpu(after[1]) - cpu(before[1])) * 1e3 / frames, 3)}
 
 
 def run_mission_from_args(args: argparse.Namespace) -> int:

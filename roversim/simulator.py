@@ -6,7 +6,7 @@ Gymnasium classic-control style (cf. ``cartpole.py``): constants at the top, ``r
 :mod:`roversim.client`.
 
 Observation: the ``telemetry`` dict exactly as Unity sends it (:data:`roversim.wire.TELEMETRY_KEYS`,
-all values strings; see ``/work/shared/docs/unity-simulator.md`` section 1), plus an ``info``
+all values strings; see ``../shared/docs/unity-simulator.md`` section 1), plus an ``info``
 dict with ground truth (metres, m/s, degrees, seconds; world frame 1 px = 1 m,
 ``map[row=y, col=x]``, yaw CCW from +x).
 
@@ -17,10 +17,16 @@ Action: ``step(throttle, brake, steer)``; ``steer`` in degrees, + = left/CCW (th
 """
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
+import os
+import pickle
+import sys
+import tempfile
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 
@@ -29,7 +35,78 @@ from .wire import Command, telemetry_dict
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RoverSim", "Sample"]
+__all__ = ["RoverSim", "Sample", "cache_dir"]
+
+T = TypeVar("T")
+CACHE_FILES = 8  #: set-up results kept in the cache directory (the newest)
+
+
+def cache_dir() -> Path | None:
+    """Where set-up results are cached between runs (None = no caching).
+
+    ``$ROVERSIM_CACHE`` names the directory; ``0``/``off`` there turns caching off. Default:
+    ``$XDG_CACHE_HOME/roversim`` or ``~/.cache/roversim``.
+    """
+    env = os.environ.get("ROVERSIM_CACHE", "")
+    if env.lower() in ("0", "off", "no", "none"):
+        return None
+    if env:
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "roversim"
+
+
+def _source_digest() -> bytes:
+    """The code the cached set-up results come from, and the libraries that computed them."""
+    import cv2
+
+    h = hashlib.sha256()
+    for name in ("camera.py", "world.py", "simulator.py"):
+        h.update((Path(__file__).with_name(name)).read_bytes())
+    h.update(f"{sys.version_info[:2]} {np.__version__} {cv2.__version__}".encode())
+    return h.digest()
+
+
+def _cached(kind: str, key: tuple, build: Callable[[], T]) -> T:
+    """``build()``, or its result from an earlier run with the same world, arguments and code.
+
+    The key covers the world's whole content, ``key``, the source of ``camera.py``,
+    ``world.py`` and this file, and the NumPy / OpenCV versions, so a cached result is what
+    ``build()`` would return now. Any failure to read or write the cache just builds.
+    """
+    folder = cache_dir()
+    if folder is None:
+        return build()
+    try:
+        h = hashlib.sha256(_source_digest())
+        h.update(kind.encode())
+        h.update(pickle.dumps(key, protocol=5))
+        path = folder / f"{kind}-{h.hexdigest()[:32]}.pickle"
+    except Exception as exc:  # e.g. an unpicklable key
+        logger.debug("%s not cacheable (%s)", kind, exc)
+        return build()
+    try:
+        with open(path, "rb") as f:
+            value = pickle.load(f)
+        os.utime(path)  # recently used: kept by the eviction below
+        logger.debug("%s loaded from %s", kind, path)
+        return value
+    except FileNotFoundError:
+        pass
+    except Exception as exc:  # unreadable or truncated: build it again (and replace it)
+        logger.debug("%s cache entry %s not usable (%s); building", kind, path, exc)
+    value = build()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{kind}-", suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump(value, f, protocol=5)
+        os.replace(tmp, path)  # atomic: parallel runs may write the same entry
+        old = sorted(folder.glob("*.pickle"), key=lambda p: p.stat().st_mtime, reverse=True)
+        for stale in old[CACHE_FILES:]:
+            stale.unlink(missing_ok=True)
+    except Exception as exc:
+        logger.debug("cannot cache %s in %s: %s", kind, folder, exc)
+    return value
 
 
 @dataclass
@@ -79,7 +156,8 @@ class RoverSim:
         separator: str = ";",
     ) -> None:
         """``world``: a :class:`roversim.world.World` (default ``World.default()``).
-        ``renderer``: ``None`` = ``roversim.camera.Renderer(world, **renderer_kwargs)``; an object
+        ``renderer``: ``None`` = ``roversim.camera.Renderer(world, **renderer_kwargs)`` (its
+        set-up and the collision floor are cached between runs, see :func:`cache_dir`); an object
         with ``render``/``render_jpeg``; or ``False`` = no camera (empty ``image``, for fast tests).
         ``locale``/``separator``: telemetry number culture and list separator.
         """
@@ -93,20 +171,28 @@ class RoverSim:
         self.n_samples = int(n_samples)
         self.locale = locale
         self.separator = separator
-        if renderer is None:
-            from .camera import Renderer
+        from .camera import Renderer
 
-            renderer = Renderer(world, **(renderer_kwargs or {}))
+        if renderer is None:
+            # ~0.5 s of set-up (fields over the whole world, textures), cached between runs
+            kwargs = dict(renderer_kwargs or {})
+            renderer = _cached("renderer", (world, sorted(kwargs.items())), lambda: Renderer(world, **kwargs))
+            renderer.world = world  # the caller's object, not the unpickled copy
         self.renderer = renderer or None
         # Collide with the terrain the camera shows (the floor rounded and reaching a little
         # into black cells as in Unity; wall feet lower than a wheel can climb are floor too),
         # not with the 1 m staircase of the ground truth.
-        from .camera import Renderer
+        def collision_floor() -> np.ndarray:
+            floor, height = Renderer.floor(world)
+            return floor | (height <= self.CLIMBABLE_STEP)
 
-        floor, height = Renderer.floor(world)
-        self.dynamics = RoverDynamics(floor | (height <= self.CLIMBABLE_STEP), cells_per_m=Renderer.FINE)
+        nav = _cached("floor", (world, self.CLIMBABLE_STEP), collision_floor)
+        self.dynamics = RoverDynamics(nav, cells_per_m=Renderer.FINE)
         self.np_random = np.random.default_rng()
         self._image_cache: tuple[int, bytes] | None = None
+        self._predicted: tuple[tuple, bytes] | None = None  # (render inputs, JPEG), see predict()
+        self.predictions = 0  # frames rendered ahead by predict()
+        self.predictions_used = 0  # ... whose image was the one the frame needed
         self.samples: list[Sample] = []
         self.reset()
 
@@ -148,6 +234,8 @@ class RoverSim:
         self.time_stuck = 0.0
         self.warnings: list[str] = []
         self._image_cache = None
+        self._predicted = None
+        self.predictions = self.predictions_used = 0
         self._update_obstacles()
         self._update_near()
         return self.telemetry(), self.info()
@@ -200,6 +288,12 @@ class RoverSim:
         self, throttle: float | None = None, brake: float | None = None, steer: float | None = None
     ) -> tuple[dict[str, str], dict[str, Any]]:
         """Advance one frame (``1/fps`` s) with the given (sticky) command; see the class doc."""
+        self.advance(throttle, brake, steer)
+        return self.telemetry(), self.info()
+
+    def advance(self, throttle: float | None = None, brake: float | None = None, steer: float | None = None) -> None:
+        """:meth:`step` without building the observation (the client builds the telemetry
+        once for all the chains of a frame)."""
         if not self.dynamics.fixed_turn_active:
             th, br, st = self.command
             self.command = (
@@ -234,7 +328,6 @@ class RoverSim:
         if not self.picking_up:
             self._update_near()
         self._image_cache = None
-        return self.telemetry(), self.info()
 
     # ------------------------------------------------------------------ queries
     def _near_sample(self) -> Sample | None:
@@ -258,15 +351,55 @@ class RoverSim:
     def _render_samples(self) -> list[tuple[float, float, float]]:
         return [(s.x, s.y, s.diameter) for s in self.samples if s is not self._pickup_sample]
 
+    def _render_inputs(self) -> tuple:
+        """Everything ``Renderer.render`` is given for the current state (it depends on nothing
+        else): ``(x, y, yaw, pitch, roll, samples)``."""
+        d = self.dynamics
+        return (d.x, d.y, d.yaw, d.pitch, self._renderer_roll(), tuple(self._render_samples()))
+
     def image_jpeg(self) -> bytes:
-        """The current frame's camera JPEG (q75), rendered once per frame."""
+        """The current frame's camera JPEG (q75), rendered once per frame (or ahead of time by
+        :meth:`predict`, if its render inputs are exactly this frame's)."""
         if self.renderer is None:
             return b""
         if self._image_cache is None or self._image_cache[0] != self.frame:
-            d = self.dynamics
-            jpeg = self.renderer.render_jpeg(d.x, d.y, d.yaw, d.pitch, self._renderer_roll(), samples=self._render_samples())
+            inputs = self._render_inputs()
+            predicted, self._predicted = self._predicted, None
+            if predicted is not None and predicted[0] == inputs:
+                jpeg = predicted[1]
+                self.predictions_used += 1
+            else:
+                x, y, yaw, pitch, roll, samples = inputs
+                jpeg = self.renderer.render_jpeg(x, y, yaw, pitch, roll, samples=list(samples))
             self._image_cache = (self.frame, jpeg)
         return self._image_cache[1]
+
+    def predict(self) -> bool:
+        """Render ahead the frame :meth:`advance` would give from the current state (the last
+        command kept), then put everything back as it was; returns whether it rendered.
+
+        The next :meth:`image_jpeg` uses that JPEG only if the frame's render inputs turn out
+        to be exactly the predicted ones (float for float), so the images and everything else
+        are the same as without prediction; the simulator client calls this while the
+        autopilot still works on the frame's other telemetries (the repeated frames usually
+        get the same command).
+        """
+        if self.renderer is None:
+            return False
+        d = self.dynamics
+        sim_state, dyn_state = self.__dict__.copy(), d.__dict__.copy()
+        try:
+            self.advance()  # rebinds attributes only: a shallow copy restores everything
+            inputs = self._render_inputs()
+        finally:
+            self.__dict__.clear()
+            self.__dict__.update(sim_state)
+            d.__dict__.clear()
+            d.__dict__.update(dyn_state)
+        x, y, yaw, pitch, roll, samples = inputs
+        self._predicted = (inputs, self.renderer.render_jpeg(x, y, yaw, pitch, roll, samples=list(samples)))
+        self.predictions += 1
+        return True
 
     def render(self) -> np.ndarray:
         """The camera frame (160, 320, 3) uint8 RGB at the current pose."""
