@@ -60,7 +60,7 @@ def _source_digest() -> bytes:
     import cv2
 
     h = hashlib.sha256()
-    for name in ("camera.py", "world.py", "simulator.py"):
+    for name in ("camera.py", "raymarch.py", "world.py", "simulator.py"):
         h.update((Path(__file__).with_name(name)).read_bytes())
     h.update(f"{sys.version_info[:2]} {np.__version__} {cv2.__version__}".encode())
     return h.digest()
@@ -70,7 +70,7 @@ def _cached(kind: str, key: tuple, build: Callable[[], T]) -> T:
     """``build()``, or its result from an earlier run with the same world, arguments and code.
 
     The key covers the world's whole content, ``key``, the source of ``camera.py``,
-    ``world.py`` and this file, and the NumPy / OpenCV versions, so a cached result is what
+    ``raymarch.py``, ``world.py`` and this file, and the NumPy / OpenCV versions, so a cached result is what
     ``build()`` would return now. Any failure to read or write the cache just builds.
     """
     folder = cache_dir()
