@@ -58,7 +58,8 @@ def _init_worker(queue: Any) -> None:
     _progress_queue = queue
 
 
-def run(run_id: int, world: str, seed: int, duration: float, fps: float) -> dict:
+def run(run_id: int, world: str, seed: int, duration: float, fps: float,
+        autopilot: str = "report") -> dict:
     """One mission, as ``rover_drive.py --sim`` would run it; returns its report.
 
     Runs in a worker process: progress lines go to the sweep's queue as
@@ -77,7 +78,7 @@ def run(run_id: int, world: str, seed: int, duration: float, fps: float) -> dict
         report_path = Path(tmp) / "report.json"
         argv = ["--sim", "--no-progress", "--duration", str(duration), "--seed", str(seed),
                 "--fps", str(fps), "--snapshots", tmp, "--report", str(report_path),
-                *world_args(world)]
+                "--autopilot", autopilot, *world_args(world)]
         sink = io.StringIO()
         with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
             code = rover_drive.main(argv)
@@ -98,11 +99,14 @@ def run_line(world: str, seed: int, report: dict) -> str:
             f"{report['distance_from_start']:5.1f} m  {report['speedup']:.2f}x real time"
             + (f"  (CPU ms/frame: server {cpu['server']:.2f}, simulator {cpu['simulator']:.2f})"
                if (cpu := report.get("cpu_ms_per_frame")) else "")
-            + ("  PASS" if report["passes_udacity_bar"] else ""))
+            + ("  PASS" if report["passes_udacity_bar"] else "")
+            + (f"  COMPLETE at {report['completed_at']:.0f} s"
+               + (" (home)" if report.get("returned_home") else " (not home)")
+               if report.get("mission_completed") else ""))
 
 
 def sweep(runs: list[tuple[str, int]], duration: float, fps: float, jobs: int,
-          progress: bool = True) -> tuple[dict[str, list[dict]], float]:
+          progress: bool = True, autopilot: str = "report") -> tuple[dict[str, list[dict]], float]:
     """Run ``runs`` ((world, seed) pairs), ``jobs`` at a time, each in a fresh process.
 
     Returns the reports per world, in the order of ``runs``, and the wall-clock seconds.
@@ -135,7 +139,7 @@ def sweep(runs: list[tuple[str, int]], duration: float, fps: float, jobs: int,
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                                  initargs=(queue,), max_tasks_per_child=1) as pool:
             futures: dict[Future, int] = {
-                pool.submit(run, i, world, seed, duration, fps): i for i, (world, seed) in enumerate(runs)}
+                pool.submit(run, i, world, seed, duration, fps, autopilot): i for i, (world, seed) in enumerate(runs)}
             pending = set(futures)
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -170,6 +174,14 @@ def summarise(results: dict[str, list[dict]]) -> dict:
             worst = max(values) if metric == "time_stuck" else min(values)
             summary[world][metric] = {"mean": round(statistics.fmean(values), 2), "worst": worst}
         summary[world]["passes"] = sum(r["passes_udacity_bar"] for r in reports)
+        # The explorer's challenge (issue #7): every sample collected, back home, and when.
+        summary[world]["all_collected"] = sum(
+            r["rocks_collected"] >= r["samples_total"] > 0 for r in reports)
+        summary[world]["home"] = sum(bool(r.get("returned_home")) for r in reports)
+        ends = [r["completed_at"] if r.get("mission_completed") and r.get("completed_at")
+                is not None else r["sim_time"] for r in reports]
+        summary[world]["completed_by"] = {"mean": round(statistics.fmean(ends), 1),
+                                          "worst": max(ends)}
     return summary
 
 
@@ -191,6 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="missions run at the same time, each in its own processes with its "
                         "own server and port (default: the number of cores, %(default)s); the "
                         "figures do not depend on it, the wall-clock time does")
+    parser.add_argument("--autopilot", choices=["report", "explorer"], default="report",
+                        help="the autopilot that drives (default: %(default)s, the report's)")
     parser.add_argument("--no-progress", action="store_true",
                         help="no progress bar (the per-run lines are still printed)")
     parser.add_argument("--out", type=Path, default=None,
@@ -208,7 +222,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--jobs must be at least 1")
     runs = [(world, seed) for world in args.worlds for seed in args.seeds]
     jobs = min(args.jobs, len(runs))
-    results, wall = sweep(runs, args.duration, args.fps, jobs, progress=not args.no_progress)
+    results, wall = sweep(runs, args.duration, args.fps, jobs, progress=not args.no_progress,
+                          autopilot=args.autopilot)
     summary = summarise(results)
     for world, s in summary.items():
         print(f"{world}: mean/worst mapped {s['mapped_percent']['mean']}/{s['mapped_percent']['worst']} %, "
@@ -216,7 +231,9 @@ def main(argv: list[str] | None = None) -> int:
               f"located {s['rocks_located']['mean']}/{s['rocks_located']['worst']}, "
               f"collected {s['rocks_collected']['mean']}/{s['rocks_collected']['worst']}, "
               f"speed {s['speedup']['mean']}/{s['speedup']['worst']}x real time, "
-              f"passes {s['passes']}/{len(results[world])}")
+              f"passes {s['passes']}/{len(results[world])}, 6/6 collected "
+              f"{s['all_collected']}/{len(results[world])}, home {s['home']}/{len(results[world])}, "
+              f"completed by {s['completed_by']['mean']}/{s['completed_by']['worst']} s (mean/worst)")
     sim_seconds = sum(r["sim_time"] for reports in results.values() for r in reports)
     timing = {"jobs": jobs, "runs": len(runs), "wall_time": round(wall, 2),
               "sim_seconds": round(sim_seconds, 2),

@@ -103,11 +103,38 @@ def format_table(report: dict) -> str:
         ("wall time", f"{report['wall_time']:.1f} s ({report['speedup']:.1f}x real time)"),
         ("passes Udacity bar", "yes" if report["passes_udacity_bar"] else "no"),
     ]
+    if report.get("mission_completed"):
+        rows.insert(-1, ("mission completed at", f"{report['completed_at']:.1f} s, "
+                                                 f"{'home' if report['returned_home'] else 'not home'}"))
     width = max(len(k) for k, _ in rows)
     lines = [f"  {k.ljust(width)}  {v}" for k, v in rows]
     for warning in report.get("warnings", []):
         lines.append(f"  WARNING: {warning}")
     return "\n".join(["mission report", *lines])
+
+
+class CompletionHook:
+    """Ends the mission when the autopilot reports its mission complete (``completed``).
+
+    It closes that rover's connection, as a Unity user quitting would: the simulator sees the
+    server go, stops and writes its report. Chained into the server's ``on_step`` observers.
+    """
+
+    def __init__(self, server: Any) -> None:
+        self.server = server
+        self.previous = server.on_step
+        server.on_step = self
+        self.autopilot: Any = None
+
+    def __call__(self, autopilot: Any, data: Any, event: str) -> None:
+        if self.previous is not None:
+            self.previous(autopilot, data, event)
+        if self.autopilot is None and autopilot.completed:
+            self.autopilot = autopilot
+            sid = next((s for s, a in self.server.autopilots.items() if a is autopilot), None)
+            log.info("%s reports its mission complete; ending the mission", autopilot.name)
+            if sid is not None:  # after this answer has gone out
+                self.server.sio.start_background_task(self.server.sio.disconnect, sid)
 
 
 def run_mission(args: argparse.Namespace) -> dict:
@@ -125,6 +152,7 @@ def run_mission(args: argparse.Namespace) -> dict:
     video = VideoHook(args.video, args.fps) if args.video else None
     if video is not None:
         server.on_step = video
+    completion = CompletionHook(server)
     sock = server.listen("127.0.0.1", 0)
     port = sock.getsockname()[1]
     wsgi = eventlet.spawn(server.serve, sock, stop_signals=())
@@ -179,10 +207,14 @@ def run_mission(args: argparse.Namespace) -> dict:
                 stats = next(iter(server.autopilots.values()), None)
                 stats = stats.stats if stats is not None else None
                 bar.n = min(progress["sim_time"], args.duration)
+                done = completion.autopilot
                 bar.set_postfix_str(
                     (f"mapped {stats.mapped:.1f}% fidelity {stats.fidelity:.1f}% "
                      f"located {stats.located} " if stats else "")
-                    + f"collected {progress.get('samples_collected', 0)}", refresh=True)
+                    + f"collected {progress.get('samples_collected', 0)}"
+                    + (f" complete at {done.summary().get('completed_at') or 0:.0f} s"
+                       f"{' home' if done.summary().get('returned_home') else ''}"
+                       if done is not None else ""), refresh=True)
         returncode = proc.wait()
         cpu1 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     finally:
@@ -219,7 +251,8 @@ def run_mission(args: argparse.Namespace) -> dict:
     warnings = list(sim_report.get("warnings", []))
     if interrupted:
         warnings.append("mission interrupted before its end")
-    if returncode not in (0, None) and not interrupted:
+    mission_completed = completion.autopilot is not None
+    if returncode not in (0, None) and not interrupted and not mission_completed:
         warnings.append(f"simulator stopped early: {sim_report.get('stop_reason', returncode)}")
     wall = time.monotonic() - started
     sim_time = float(sim_report.get("sim_time", progress.get("sim_time", 0.0)))
@@ -251,7 +284,11 @@ def run_mission(args: argparse.Namespace) -> dict:
         # CPU time (user + system) of this process (the server) and of the simulator, ms per
         # frame: unlike the wall time, hardly affected by other load on the machine
         "cpu_ms_per_frame": _cpu_per_frame(cpu0, cpu1, int(sim_report.get("frames", 0))),
-        "completed": bool(sim_report.get("completed", False)) and not interrupted,
+        "completed": (bool(sim_report.get("completed", False)) or mission_completed)
+        and not interrupted,
+        "mission_completed": mission_completed,
+        "completed_at": summary.get("completed_at"),
+        "returned_home": bool(summary.get("returned_home", False)),
         "snapshot": str(snapshot),
         "video": str(args.video) if args.video else None,
         "record": str(args.record) if args.record else None,
