@@ -46,9 +46,9 @@ from supporting_functions import (DEFAULT_GROUND_TRUTH, JpegCache, MapStats, Rec
                                   encode_jpeg_b64, load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)
-import ground_truth_check
-from write_errors import WriteErrors
-from server_guard import (MAX_MESSAGE_BYTES, OriginGuard, UndecodableMessage,
+from safeguards import ground_truth_check
+from safeguards.write_errors import WriteErrors
+from safeguards.server_guard import (MAX_MESSAGE_BYTES, OriginGuard, UndecodableMessage,
                           guarded_packet_class, harden_eventlet_websocket)
 
 log = logging.getLogger("rover_drive")

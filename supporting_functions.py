@@ -34,7 +34,7 @@ from typing import Iterator, Sequence
 import cv2
 import numpy as np
 
-from telemetry_limits import check_coordinates, check_field_size, image_dimensions, short_repr
+from safeguards.telemetry_limits import check_coordinates, check_field_size, image_dimensions, short_repr
 
 WORLD_SIZE = 200  # world map side, cells of 1 m
 IMAGE_SHAPE = (160, 320, 3)  # camera frame rows, columns, RGB

@@ -114,7 +114,7 @@ class LiveView:
         """The app behind two checks: no cross-origin request (``server_guard.OriginGuard``)
         and a ``Host`` that is an IP address or localhost, so that a web page cannot reach
         the view through a DNS name it rebinds to 127.0.0.1."""
-        from server_guard import OriginGuard, _literal_or_localhost
+        from safeguards.server_guard import OriginGuard, _literal_or_localhost
 
         if self._origin_guard is None:
             self._origin_guard = OriginGuard(self.app)

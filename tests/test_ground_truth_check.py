@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 import pytest
 
-import ground_truth_check as gtc
+from safeguards import ground_truth_check as gtc
 from conftest import REPO, UDACITY, free_port, requires_udacity
 from supporting_functions import DEFAULT_GROUND_TRUTH, load_ground_truth, read_recording
 from test_rover_drive import ServerProcess, UnityLikeClient

@@ -21,7 +21,7 @@ import websocket
 
 import rover_drive
 from conftest import REPO, free_port
-from server_guard import origin_allowed
+from safeguards.server_guard import origin_allowed
 from test_rover_drive import ServerProcess, UnityLikeClient, corridor_frame, jpeg_b64, telemetry
 
 
