@@ -83,25 +83,24 @@ def record_mission(path: Path, duration: float, seed: int) -> dict:
     every frame's telemetry. The answers are applied as the simulator's client applies them:
     parsed like Unity, one after the other (the last one of a frame wins)."""
     from rover_drive import Autopilot
+    from roversim.inprocess import run_inprocess
     from roversim.simulator import RoverSim
-    from roversim.wire import decode_packet, encode_event, parse_command
     from supporting_functions import load_ground_truth, DEFAULT_GROUND_TRUTH
 
     sim = RoverSim()
-    tel, _ = sim.reset(seed=seed)
+    sim.reset(seed=seed)
     autopilot = Autopilot.create(load_ground_truth(DEFAULT_GROUND_TRUTH))
     modes: dict[str, int] = {}
     path.parent.mkdir(parents=True, exist_ok=True)
+
+    def count_mode(pilot) -> None:
+        modes[pilot.rover.mode] = modes.get(pilot.rover.mode, 0) + 1
+
     with gzip.open(path, "wt", encoding="utf-8", compresslevel=9) as f:
-        while sim.time < duration - 1e-9:
-            f.write(json.dumps(tel, separators=(",", ":")) + "\n")
-            for _ in range(CHAINS):
-                event, payload = autopilot.step(tel, now=sim.frame / FPS)
-                # What Unity receives: the event as JSON text, parsed by its own JSON reader.
-                packet = decode_packet(encode_event(event, payload))
-                sim.apply(parse_command(packet.name, packet.data, sim.locale))
-                modes[autopilot.rover.mode] = modes.get(autopilot.rover.mode, 0) + 1
-            tel, _ = sim.step()
+        # Each frame's telemetry is saved, then answered CHAINS times as over the wire.
+        run_inprocess(autopilot, sim, duration, chains=CHAINS, fps=FPS, stop_when_completed=False,
+                      on_frame=lambda tel: f.write(json.dumps(tel, separators=(",", ":")) + "\n"),
+                      on_answer=count_mode)
     info = sim.info()
     return {"frames": sim.frame, "modes": modes, "pickups_sent": autopilot.pickups_sent,
             "samples_collected": info["samples_collected"], "seed": seed, "duration": duration}
