@@ -28,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception import perception_step, perspect_transform
+from perception import perception_step, perspect_transform, segment
 from supporting_functions import (DEFAULT_GROUND_TRUTH, RoverState, VideoWriter,
                                   compose_video_frame, iter_recording_images, load_ground_truth,
                                   map_statistics, map_view, read_recording, tune_malloc)
@@ -55,8 +55,20 @@ def count_rock_blobs(worldmap: np.ndarray) -> int:
 
 def replay(dataset: Path, ground_truth: np.ndarray, samples: tuple | None = None,
            video: Path | None = None, video_fps: float = 25.0, snapshot: Path | None = None,
-           progress: bool = True) -> tuple[dict, RoverState]:
-    """Run perception over every frame of ``dataset``; return (report, final state)."""
+           progress: bool = True, autopilot: str = "report") -> tuple[dict, RoverState]:
+    """Run perception over every frame of ``dataset``; return (report, final state).
+
+    ``autopilot`` picks the mapping: ``"report"`` is the report's ``perception_step``
+    (Listing 10's world map); ``"explorer"`` is the explorer autopilot's evidence grid
+    (``explorer.mapping.EvidenceGrid``) fed with the same segmentation at the logged poses.
+    """
+    if autopilot not in ("report", "explorer"):
+        raise ValueError(f"unknown autopilot {autopilot!r}")
+    grid = None
+    if autopilot == "explorer":
+        from explorer.mapping import EvidenceGrid
+
+        grid = EvidenceGrid()
     frames = read_recording(dataset)
     if not frames:
         raise ValueError(f"{dataset}/robot_log.csv has no frames")
@@ -71,7 +83,16 @@ def replay(dataset: Path, ground_truth: np.ndarray, samples: tuple | None = None
         for frame, image in iterator:
             rover.img, rover.pos, rover.yaw = image, (frame.x, frame.y), frame.yaw
             rover.pitch, rover.roll, rover.vel = frame.pitch, frame.roll, frame.speed
-            perception_step(rover)
+            if grid is None:
+                perception_step(rover)
+            else:
+                _, nav, obstacles, rock = segment(image)
+                rover.vision_image[:, :, 0] = obstacles * 255
+                rover.vision_image[:, :, 1] = rock * 255
+                rover.vision_image[:, :, 2] = nav * 255
+                grid.update(rover.pos, rover.yaw, rover.pitch, rover.roll, nav, obstacles, rock,
+                            tick=grid.frames_used + grid.frames_rejected)
+                grid.write_worldmap(rover.worldmap)
             if writer is not None:
                 writer.write(compose_video_frame(image, perspect_transform(image),
                                                  rover.vision_image, map_view(rover)))
@@ -96,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("dataset", type=Path, help="folder holding robot_log.csv and IMG/")
     parser.add_argument("--ground-truth", type=Path, default=None,
                         help="map_bw.png to score against (default: the recording's own "
-                             "map_bw.png if it has one, else %s)" % DEFAULT_GROUND_TRUTH)
+                             "map_bw.png if it has one, else ../calibration_images/map_bw.png "
+                             "beside it as in Udacity's layout, else %s)" % DEFAULT_GROUND_TRUTH)
     parser.add_argument("--samples", type=Path, default=None,
                         help="JSON list of [x, y] sample positions for 'rocks located' "
                              "(default: the recording's samples.json, if any)")
@@ -107,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
                              "simulator's recording rate)")
     parser.add_argument("--snapshot", type=Path, default=None,
                         help="write the final map view (PNG) here")
+    parser.add_argument("--autopilot", choices=("report", "explorer"), default="report",
+                        help="whose mapping: 'report' (Listing 10, default) or 'explorer' (the "
+                             "explorer autopilot's evidence grid over the logged poses)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     args = parser.parse_args(argv)
@@ -116,14 +141,17 @@ def main(argv: list[str] | None = None) -> int:
     truth_path = args.ground_truth
     if truth_path is None:
         own = args.dataset / "map_bw.png"
-        truth_path = own if own.is_file() else DEFAULT_GROUND_TRUTH
+        # Udacity's layout: test_dataset/ beside calibration_images/map_bw.png
+        beside = args.dataset.parent / "calibration_images" / "map_bw.png"
+        truth_path = own if own.is_file() else beside if beside.is_file() else DEFAULT_GROUND_TRUTH
     samples_path = args.samples or (args.dataset / "samples.json")
     try:
         ground_truth = load_ground_truth(truth_path)
         samples = load_samples(samples_path) if samples_path.is_file() else None
         report, _ = replay(args.dataset, ground_truth, samples, video=args.video,
                            video_fps=args.video_fps, snapshot=args.snapshot,
-                           progress=not args.no_progress and sys.stderr.isatty())
+                           progress=not args.no_progress and sys.stderr.isatty(),
+                           autopilot=args.autopilot)
     except (OSError, ValueError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,493 @@
+"""The explorer autopilot: evidence-grid mapping, frontier exploration, sample collection,
+recovery and the return home, as a state machine over simulated ticks.
+
+Modes (``rover.mode``)::
+
+    explore --rock seen--> approach --near_sample--> pickup --picked--> explore
+       |  ^                   | (unreachable / timeout: rock abandoned) |
+       |  +-------------------+                                          |
+       +--no frontier left (and every sample in) or time budget--> home --within arrive m, stopped--> done
+
+``recover`` interrupts any driving mode for one escalation step (``explorer.recovery``).
+
+Clock. Telemetry carries no time and the headless simulator runs many times faster than real
+time, so nothing here reads the wall clock for a decision. One *tick* is one simulated frame;
+simulated seconds = ticks / ``fps``. The simulator sends every frame on up to 3 telemetry chains:
+a telemetry whose frame and pose are those of the previous one is a repeat and gets the previous
+answer again (no tick), except that a run of repeats as long as the chains per frame (learnt
+from moving frames) is a new, identical frame (a rover standing still), see :class:`FrameClock`.
+
+Ground truth is never used for a decision and neither are the telemetry's ``samples_x/_y``:
+rocks come from the camera's rock mask; ``sample_count`` (samples remaining) tells how many are
+left.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import math
+import time
+
+import numpy as np
+
+from rover_drive import Autopilot
+from supporting_functions import RoverState
+
+from .control import MAX_STEER, Command, PurePursuit, to_rover_frame
+from .mapping import EvidenceGrid, Rock
+from .planning import PathPlanner, cost_grid, frontier_cells, frontier_clusters, path_blocked
+from .recovery import Recovery, StuckDetector, cells_ahead
+
+log = logging.getLogger(__name__)
+
+
+class FrameClock:
+    """Simulated ticks from telemetries that may repeat a frame 1..N times.
+
+    ``update(is_new)`` per telemetry returns True when a tick begins. ``chains`` is the initial
+    guess of telemetries per frame; it is re-estimated as the median number of telemetries per
+    distinct frame over the last ``history`` distinct frames.
+    """
+
+    def __init__(self, chains: int = 3, history: int = 31) -> None:
+        self.chains = max(1, int(chains))
+        self.tick = -1
+        self._since = 0  # telemetries since the last tick
+        self._run = 0  # telemetries of the current distinct frame
+        self._runs: collections.deque = collections.deque(maxlen=history)
+
+    def update(self, is_new: bool) -> bool:
+        if is_new or self.tick < 0:
+            if self._run:
+                self._runs.append(self._run)
+                runs = sorted(self._runs)
+                self.chains = max(1, runs[len(runs) // 2])
+            self._run = 1
+            self._since = 0
+            self.tick += 1
+            return True
+        self._run += 1
+        self._since += 1
+        if self._since >= self.chains:
+            self._since = 0
+            self.tick += 1
+            return True
+        return False
+
+
+@dataclasses.dataclass
+class ExplorerAutopilot(Autopilot):
+    """Frontier-exploring, sample-collecting, home-returning autopilot (``--autopilot explorer``).
+
+    Options (simulated seconds, metres): ``fps`` frames per simulated second (the clock);
+    ``chains`` telemetries per frame expected at first; ``time_budget`` s after which it goes
+    home whatever is left; ``replan_every`` ticks between replans; ``arrive`` m from the start
+    that counts as home; ``approach_timeout`` s before a rock is given up.
+    """
+
+    fps: float = 30.0
+    chains: int = 3
+    time_budget: float = 780.0
+    replan_every: int = 15
+    arrive: float = 1.5
+    home_radius: float = 3.0
+    approach_timeout: float = 40.0
+    goal_timeout: float = 40.0
+    final_approach: float = 2.2
+    unreachable_patience: int = 8
+    measure_work: bool = True
+
+    def __post_init__(self) -> None:
+        self.grid = EvidenceGrid()
+        self.planner = PathPlanner()
+        self.follower = PurePursuit()
+        self.detector = StuckDetector(window=int(2.5 * self.fps))
+        self.recovery = Recovery(fps=self.fps)
+        self.clock = FrameClock(self.chains)
+        self.blocked_until = np.full(self.grid.nav.shape, -1, np.int64)
+        self.exhausted = np.zeros(self.grid.nav.shape, bool)
+        self.mode = "explore"
+        self.start_pose: tuple[float, float, float] | None = None
+        self.path: np.ndarray | None = None
+        self.goal: tuple[int, int] | None = None
+        self.goal_since = 0
+        self.target_rock: Rock | None = None
+        self.approach_since = 0
+        self.backoff_until = -1
+        self.last_plan = -10 ** 9
+        self.cmd = Command(0.0, 0.0, 0.0)
+        self.pickup_sent_tick = -1
+        self.was_picking = False
+        self.collected = 0
+        self.frontiers_left = 0
+        self.unreachable_plans = 0
+        self.frontiers_exhausted = False
+        self.go_home_reason: str | None = None
+        self.completed_at: float | None = None
+        self.stuck_ticks = 0
+        self.recoveries = 0
+        self.plans = 0
+        self.work_ms: list[float] = []
+        self._prev_frame = None
+        self._prev_pose = None
+        self._grid_costs = None
+
+    @classmethod
+    def create(cls, ground_truth: np.ndarray, name: str = "rover", **options) -> "ExplorerAutopilot":
+        return cls(RoverState(ground_truth=ground_truth), name=name, **options)
+
+    # ------------------------------------------------------------------ API
+    @property
+    def sim_time(self) -> float:
+        """Simulated seconds since the first telemetry (ticks / fps)."""
+        return max(self.clock.tick, 0) / self.fps
+
+    @property
+    def completed(self) -> bool:
+        """True once the mission is over: home reached (within ``home_radius`` m, stopped) after
+        every sample was collected and the frontiers ran out, or after the time budget."""
+        return self.completed_at is not None
+
+    def distance_to_start(self) -> float | None:
+        if self.start_pose is None or self.rover.pos is None:
+            return None
+        return math.hypot(self.rover.pos[0] - self.start_pose[0], self.rover.pos[1] - self.start_pose[1])
+
+    def summary(self) -> dict:
+        out = super().summary()
+        d = self.distance_to_start()
+        work = np.asarray(self.work_ms) if self.work_ms else np.zeros(1)
+        out.update({
+            "autopilot": "explorer",
+            "completed": self.completed,
+            "completed_at": None if self.completed_at is None else round(self.completed_at, 2),
+            "returned_home": bool(self.completed and d is not None and d <= self.home_radius),
+            "distance_to_start": None if d is None else round(d, 2),
+            "sim_time": round(self.sim_time, 2),
+            "go_home_reason": self.go_home_reason,
+            "rocks_seen": len(self.grid.rocks.rocks),
+            "rocks_abandoned": sum(r.state == "abandoned" for r in self.grid.rocks.rocks),
+            "recoveries": self.recoveries,
+            "recovery_steps": dict(collections.Counter(self.recovery.history)),
+            "plans": self.plans,
+            "frames_mapped": self.grid.frames_used,
+            "frames_not_level": self.grid.frames_rejected,
+            "work_ms_median": round(float(np.median(work)), 3),
+            "work_ms_p99": round(float(np.percentile(work, 99)), 3),
+        })
+        return out
+
+    # ------------------------------------------------------------------ one telemetry
+    def drive(self, telemetry, frame) -> None:
+        t0 = time.perf_counter() if self.measure_work else 0.0
+        try:
+            self._drive(frame)
+        finally:
+            if self.measure_work:
+                self.work_ms.append((time.perf_counter() - t0) * 1e3)
+
+    def _drive(self, frame) -> None:
+        rover = self.rover
+        pose = (float(rover.pos[0]), float(rover.pos[1]), float(rover.yaw))
+        new_frame = frame is not self._prev_frame or pose != self._prev_pose
+        if not self.clock.update(new_frame):
+            self._emit(self.cmd, pickup=False)  # a repeat of the frame just answered
+            return
+        tick = self.clock.tick
+        if self.start_pose is None:
+            self.start_pose = pose
+        if new_frame:
+            _, nav, obstacles, rock = frame.segmentation
+            self.grid.update(rover.pos, rover.yaw, rover.pitch, rover.roll, nav, obstacles, rock, tick)
+            self.grid.write_worldmap(rover.worldmap)
+        self._prev_frame, self._prev_pose = frame, pose
+        cmd, pickup = self._decide(tick, pose)
+        self.cmd = cmd
+        rover.mode = self.mode
+        self._emit(cmd, pickup)
+
+    def _emit(self, cmd: Command, pickup: bool) -> None:
+        rover = self.rover
+        rover.throttle = float(cmd.throttle)
+        rover.brake = float(cmd.brake)
+        rover.steer = float(np.clip(cmd.steer, -MAX_STEER, MAX_STEER))
+        rover.send_pickup = bool(pickup)
+
+    # ------------------------------------------------------------------ the state machine
+    def _decide(self, tick: int, pose: tuple[float, float, float]) -> tuple[Command, bool]:
+        rover = self.rover
+        speed = float(rover.vel or 0.0)
+        stop = Command(0.0, 2.0, 0.0)
+
+        # Picking up: wait; when it ends the nearest rock is in the bed.
+        if rover.picking_up:
+            self.was_picking = True
+            self.mode = "pickup"
+            self.detector.reset()
+            return Command(0.0, 0.0, 0.0), False
+        if self.was_picking:
+            self.was_picking = False
+            self._picked_up(pose)
+        if self.mode == "done":
+            return stop, False
+
+        # A sample within reach: stop and pick it up (whatever the mode).
+        if rover.near_sample:
+            self.detector.reset()
+            self.mode = "pickup"
+            if abs(speed) < 0.05 and tick - self.pickup_sent_tick > 3:
+                self.pickup_sent_tick = tick
+                return stop, True
+            return stop, False
+        if self.mode == "pickup":  # near_sample went away before the pickup: approach again
+            self.mode = "approach" if self.target_rock is not None else "explore"
+
+        if self.mode != "home" and self.sim_time >= self.time_budget:
+            self._go_home("time budget")
+
+        # Recovery manoeuvre in progress, or a new one if stuck.
+        self.recovery.progress(pose)
+        manoeuvre = self.recovery.command(tick)
+        if manoeuvre is not None:
+            return manoeuvre, False
+        if self.detector.update(pose, self._wants_motion()):
+            self.detector.reset()
+            self.stuck_ticks += self.detector.window
+            return self._stuck(tick, pose), False
+
+        if self.mode == "approach":
+            cmd = self._approach(tick, pose, speed)
+            if cmd is not None:
+                return cmd, False
+        if tick - self.last_plan >= (self.replan_every if self.path is not None else 6):
+            self._plan(tick, pose)
+        if self.mode == "home" and self.start_pose is not None:
+            d = math.hypot(pose[0] - self.start_pose[0], pose[1] - self.start_pose[1])
+            if d <= self.arrive or (self.path is None and d <= self.home_radius):
+                if abs(speed) < 0.05 and d <= self.home_radius:
+                    self.mode = "done"
+                    self.completed_at = self.sim_time
+                    log.info("%s: home at %.1f s, %.2f m from the start", self.name, self.sim_time, d)
+                return stop, False
+        if self.path is None:
+            if self.mode == "home":
+                return self._home_direct(pose, speed), False
+            if tick < self.backoff_until:
+                return Command(-0.4, 0.0, 0.0), False
+            return stop, False
+        if self.mode == "explore" and self.goal is not None:
+            gx, gy = self.goal[0] + 0.5, self.goal[1] + 0.5
+            if math.hypot(pose[0] - gx, pose[1] - gy) <= 1.5 or \
+                    tick - self.goal_since > self.goal_timeout * self.fps:
+                self._exhaust(self.goal, 2.5)
+                self.path = None
+                self.last_plan = -10 ** 9
+                return Command(0.0, 0.5, 0.0), False
+        clearance = self._clearance(pose)
+        cmd = self.follower.command(pose, speed, self.path, clearance,
+                                    stop_at_end=self.mode in ("home", "approach"))
+        return cmd, False
+
+    def _wants_motion(self) -> bool:
+        c = self.cmd
+        return self.mode in ("explore", "approach", "home") and (c.throttle != 0.0 or c.turning_in_place)
+
+    def _clearance(self, pose) -> float:
+        if self._grid_costs is None:
+            return 3.0
+        x, y = int(pose[0]), int(pose[1])
+        if 0 <= y < self._grid_costs.clearance.shape[0] and 0 <= x < self._grid_costs.clearance.shape[1]:
+            return float(self._grid_costs.clearance[y, x])
+        return 1.0
+
+    # ------------------------------------------------------------------ events
+    def _picked_up(self, pose) -> None:
+        rock = self.grid.rocks.nearest(pose[0], pose[1], ("pending", "abandoned"))
+        if rock is not None and rock.distance(pose[0], pose[1]) < 3.0:
+            rock.state = "collected"
+            for other in self.grid.rocks.rocks:  # duplicate sightings of the same rock
+                if other.state != "collected" and other.distance(rock.x, rock.y) < 2.0:
+                    other.state = "collected"
+        self.collected += 1
+        self.target_rock = None
+        self.mode = "explore"
+        self.path = None
+        self.last_plan = -10 ** 9
+
+    def _go_home(self, reason: str) -> None:
+        if self.mode in ("home", "done"):
+            return
+        log.info("%s: going home at %.1f s (%s)", self.name, self.sim_time, reason)
+        self.mode = "home"
+        self.go_home_reason = reason
+        self.target_rock = None
+        self.path = None
+        self.last_plan = -10 ** 9
+
+    def _exhaust(self, cell: tuple[int, int], radius: float) -> None:
+        x, y = cell
+        r = int(math.ceil(radius))
+        yy, xx = np.mgrid[max(y - r, 0):y + r + 1, max(x - r, 0):x + r + 1]
+        inside = np.hypot(xx - x, yy - y) <= radius
+        yy, xx = yy[inside], xx[inside]
+        ok = (yy < self.exhausted.shape[0]) & (xx < self.exhausted.shape[1])
+        self.exhausted[yy[ok], xx[ok]] = True
+
+    def _abandon_rock(self, why: str) -> None:
+        rock = self.target_rock
+        if rock is not None:
+            rock.state = "abandoned"
+            rock.attempts += 1
+            log.info("%s: abandoning the rock at (%.1f, %.1f): %s", self.name, rock.x, rock.y, why)
+        self.target_rock = None
+        self.mode = "explore"
+        self.path = None
+        self.last_plan = -10 ** 9
+
+    def _stuck(self, tick: int, pose) -> Command:
+        self.recoveries += 1
+        step = self.recovery.start(tick, pose, self.cmd.steer)
+        log.info("%s: stuck at (%.1f, %.1f) in %s: %s", self.name, pose[0], pose[1], self.mode, step)
+        if step in ("mark", "abandon"):
+            expiry = tick + int(90 * self.fps)
+            own = (int(pose[0]), int(pose[1]))
+            for x, y in cells_ahead(pose):
+                if (x, y) != own and 0 <= y < self.blocked_until.shape[0] and \
+                        0 <= x < self.blocked_until.shape[1]:
+                    self.blocked_until[y, x] = expiry
+            self.path = None
+            self.last_plan = -10 ** 9
+        if step == "abandon":
+            if self.mode == "approach":
+                self._abandon_rock("stuck")
+            elif self.mode == "explore" and self.goal is not None:
+                self._exhaust(self.goal, 3.0)
+            self.recovery.level = 0  # start the ladder again after giving up
+        return self.recovery.command(tick) or Command()
+
+    # ------------------------------------------------------------------ planning
+    def _plan(self, tick: int, pose) -> None:
+        self.last_plan = tick
+        self.plans += 1
+        rx, ry = int(pose[0]), int(pose[1])
+        blocked = self.blocked_until > tick
+        navigable = self.grid.navigable.copy()
+        # The rover's own cell and its neighbours (under and beside it, never in the camera's
+        # view) are passable unless decided obstacle.
+        y0, y1, x0, x1 = max(ry - 1, 0), ry + 2, max(rx - 1, 0), rx + 2
+        navigable[y0:y1, x0:x1] |= ~self.grid.obstacle[y0:y1, x0:x1]
+        grid = cost_grid(navigable, blocked, force_free=(rx, ry))
+        self._grid_costs = grid
+        costs = self.planner.plan(grid, (rx, ry))
+
+        if self.mode == "home":
+            sx, sy = int(self.start_pose[0]), int(self.start_pose[1])
+            goal = (sx, sy) if np.isfinite(costs[sy, sx]) else \
+                self.planner.best_cell_near(self.start_pose[0], self.start_pose[1], 3.0, grid.free)
+            self._set_path(goal, tick)
+            if self.path is not None:  # end exactly at the start point
+                self.path = np.vstack([self.path, [self.start_pose[:2]]])
+            return
+
+        # Rocks first: the cheapest pending one that can be reached.
+        if self.mode in ("explore", "approach"):
+            best, best_cost, best_cell = None, math.inf, None
+            for rock in self.grid.rocks.pending():
+                cell = self.planner.best_cell_near(rock.x, rock.y, 2.5, grid.free)
+                if cell is None:
+                    continue
+                c = self.planner.cost_to(cell)
+                if c < best_cost:
+                    best, best_cost, best_cell = rock, c, cell
+            if best is not None:
+                if best is not self.target_rock:
+                    self.target_rock = best
+                    self.approach_since = tick
+                self.mode = "approach"
+                self._set_path(best_cell, tick)
+                if self.path is not None:
+                    self.path = np.vstack([self.path, [[best.x, best.y]]])
+                return
+            if self.mode == "approach":  # the rock became unreachable
+                if self.target_rock is not None and \
+                        self.target_rock.distance(pose[0], pose[1]) > self.final_approach:
+                    self._abandon_rock("no path")
+                self.mode = "explore"
+
+        cells = frontier_cells(grid.free, self.grid.known()) & ~self.exhausted
+        fronts = frontier_clusters(cells, costs)
+        self.frontiers_left = len(fronts)
+        if not fronts and cells.any() and self.unreachable_plans < self.unreachable_patience:
+            # Frontiers exist but none is reachable from here: often a tight spot (against a
+            # wall, beside a rock); back off a little and try again before concluding.
+            self.unreachable_plans += 1
+            self.path = None
+            self.backoff_until = tick + int(0.7 * self.fps)
+            return
+        self.unreachable_plans = 0
+        if not fronts:
+            retry = [r for r in self.grid.rocks.rocks if r.state == "abandoned" and r.attempts < 2]
+            if retry and self.rover.sample_count > 0:
+                for r in retry:
+                    r.state = "pending"
+                self.path = None
+                return
+            self.frontiers_exhausted = True
+            self._go_home("all samples collected, no frontier left" if self.rover.sample_count == 0
+                          else "no frontier left")
+            self._plan(tick, pose)
+            return
+        chosen = fronts[0]
+        if self.goal is not None:  # hysteresis: keep the current frontier unless much worse
+            for f in fronts:
+                d = np.hypot(f.cells[:, 1] - self.goal[0], f.cells[:, 0] - self.goal[1]).min()
+                if d <= 2.0:
+                    if f.score <= fronts[0].score + 8.0:
+                        chosen = f
+                    break
+        if self.goal is None or chosen.goal != self.goal:
+            if self.goal is None or math.hypot(chosen.goal[0] - self.goal[0],
+                                               chosen.goal[1] - self.goal[1]) > 3.0:
+                self.goal_since = tick
+        self._set_path(chosen.goal, tick)
+
+    def _set_path(self, goal: tuple[int, int] | None, tick: int) -> None:
+        self.goal = goal
+        self.path = None if goal is None else self.planner.path_to(goal)
+        self.follower.reset()
+
+    def _home_direct(self, pose, speed) -> Command:
+        """No path home on the map: drive straight at the start (slowly)."""
+        path = np.array([pose[:2], self.start_pose[:2]])
+        return self.follower.command(pose, speed, path, 1.0, stop_at_end=True)
+
+    # ------------------------------------------------------------------ rocks
+    def _approach(self, tick: int, pose, speed: float) -> Command | None:
+        """The final metres to a rock, steering at it directly; None = follow the path."""
+        rock = self.target_rock
+        if rock is None or rock.state != "pending":
+            self.mode = "explore"
+            return None
+        if tick - self.approach_since > self.approach_timeout * self.fps:
+            self._abandon_rock("timeout")
+            return None
+        if tick < self.backoff_until:
+            return Command(-0.3, 0.0, 0.0)
+        fx, fy = to_rover_frame(pose, (rock.x, rock.y))
+        dist = math.hypot(fx, fy)
+        if dist > self.final_approach:
+            return None
+        bearing = math.degrees(math.atan2(fy, fx))
+        if fx < 0.6 or (dist < 1.0 and abs(bearing) > 35.0):  # overshot or beside it: back off
+            self.backoff_until = tick + int(1.2 * self.fps)
+            return Command(-0.3, 0.0, 0.0)
+        if abs(bearing) > 18.0:
+            if abs(speed) > 0.2:
+                return Command(0.0, 2.0, 0.0)
+            return Command(0.0, 0.0, math.copysign(min(MAX_STEER, max(4.0, abs(bearing))), bearing),
+                           turning_in_place=True)
+        target = float(np.clip(0.6 * (fx - 0.75), 0.25, 0.9))
+        steer = float(np.clip(1.2 * bearing, -MAX_STEER, MAX_STEER))
+        throttle, brake = self.follower.speed_command(speed, target)
+        return Command(throttle, brake, steer)

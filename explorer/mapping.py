@@ -1,0 +1,272 @@
+"""Evidence-grid mapping: per-cell counts of navigable and obstacle observations.
+
+The report's world map (Listing 10) overwrites: one obstacle sighting erases a navigable cell and
+the next navigable sighting restores it, so the map ends up as whatever the last (often pitched,
+far-away) view said. Here every camera pixel that falls on a world cell is a *vote*:
+
+    nav[y, x]  += number of navigable pixels of this frame on cell (x, y)
+    obs[y, x]  += number of obstacle pixels of this frame on cell (x, y)
+    seen[y, x] += number of pixels of this frame (in the camera's view and range) on the cell
+
+and a cell is decided by the balance of all its votes:
+
+    navigable  <=> nav >= min_pixels  and  nav >= nav_ratio * (nav + obs)
+    obstacle   <=> obs >= min_pixels  and  not navigable
+
+Only trustworthy pixels vote:
+
+* **attitude gate**: the flat-ground warp assumes a level camera, and 1 deg of pitch moves a pixel
+  5 m away by about 2 m; frames with |pitch| or |roll| above ``max_tilt`` (deg, the telemetry's
+  0..360 values are wrapped to -180..180 first) are not used at all;
+* **range gate**: only pixels within ``max_range`` m of the rover (and inside the camera's field
+  of view, ``perception.FOV_MASK``) vote: near pixels are many and accurate, far ones few and
+  smeared.
+
+The top-down view has 10 px per metre, so a fully seen cell gets about 100 pixel votes per frame
+(whatever its distance); ``min_pixels`` is therefore "a part of a cell seen once".
+
+Rocks come from the camera's rock mask: the nearest rock pixel of a frame (the foot of the rock,
+where the flat-ground warp holds) is a rock sighting in world metres; sightings within
+``merge_radius`` m of a known rock refine it (see :class:`RockCatalog`).
+
+Frames: rover frame x forward, y left (warped pixels, 10 px = 1 m, ``perception.GRID_X/GRID_Y``);
+world frame x, y in metres, 1 cell = 1 m, arrays indexed ``grid[y, x]``; yaw in degrees CCW from
++x.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+import perception
+from supporting_functions import WORLD_SIZE
+
+
+def wrap_degrees(angle: float) -> float:
+    """An angle in degrees wrapped to [-180, 180) (telemetry pitch/roll are 0..360)."""
+    return (float(angle) + 180.0) % 360.0 - 180.0
+
+
+def is_level(pitch: float, roll: float, max_tilt: float) -> bool:
+    """Whether the body is level enough for the flat-ground warp: |pitch|, |roll| <= max_tilt.
+
+    ``pitch`` and ``roll`` are degrees in any wrap (359.8 is -0.2).
+    """
+    return abs(wrap_degrees(pitch)) <= max_tilt and abs(wrap_degrees(roll)) <= max_tilt
+
+
+@dataclasses.dataclass
+class Rock:
+    """A rock sample seen by the camera: position (m, world frame) and bookkeeping."""
+
+    x: float
+    y: float
+    sightings: int = 1
+    weight: float = 1.0  # sum of the sightings' weights (closer = heavier)
+    last_seen: int = 0  # tick of the last sighting
+    state: str = "pending"  # pending | collected | abandoned
+    attempts: int = 0  # approaches given up so far
+
+    def distance(self, x: float, y: float) -> float:
+        return math.hypot(self.x - x, self.y - y)
+
+
+class RockCatalog:
+    """The rocks seen so far, merged by position."""
+
+    def __init__(self, merge_radius: float = 1.5) -> None:
+        self.merge_radius = merge_radius
+        self.rocks: list[Rock] = []
+
+    def add(self, x: float, y: float, tick: int, weight: float = 1.0) -> Rock:
+        """Record a sighting at world (x, y) m; returns the (new or refined) rock."""
+        best = None
+        for rock in self.rocks:
+            d = rock.distance(x, y)
+            if d <= self.merge_radius and (best is None or d < best.distance(x, y)):
+                best = rock
+        if best is None:
+            best = Rock(x, y, last_seen=tick, weight=weight)
+            self.rocks.append(best)
+            return best
+        if best.state == "collected":  # a rock we already carry cannot be seen there
+            return best
+        total = best.weight + weight
+        best.x = (best.x * best.weight + x * weight) / total
+        best.y = (best.y * best.weight + y * weight) / total
+        best.weight = total
+        best.sightings += 1
+        best.last_seen = tick
+        return best
+
+    def pending(self, min_sightings: int = 2) -> list[Rock]:
+        """Rocks seen at least ``min_sightings`` times and neither collected nor abandoned."""
+        return [r for r in self.rocks if r.state == "pending" and r.sightings >= min_sightings]
+
+    def nearest(self, x: float, y: float, states: tuple[str, ...] = ("pending",)) -> Rock | None:
+        candidates = [r for r in self.rocks if r.state in states]
+        return min(candidates, key=lambda r: r.distance(x, y)) if candidates else None
+
+
+class EvidenceGrid:
+    """Navigable / obstacle / seen pixel counts per world cell, and the decisions they give.
+
+    ``max_range``: m, pixels farther from the rover do not vote. ``max_tilt``: deg, the attitude
+    gate. ``nav_ratio``: share of the navigable votes among (navigable + obstacle) votes that makes
+    a cell navigable. ``min_pixels``: votes needed before a cell is decided either way.
+    ``rock_range``: m, rock pixels farther than this are not used.
+    """
+
+    def __init__(self, size: int = WORLD_SIZE, max_range: float = 10.0, max_tilt: float = 2.0,
+                 nav_ratio: float = 0.6, min_pixels: float = 20.0, rock_range: float = 7.0,
+                 rock_max_tilt: float = 2.0, rock_min_pixels: int = 3,
+                 tilt_range: float = 6.0, obstacle_range: float = 4.0,
+                 near_range: float = 5.0) -> None:
+        self.size = size
+        self.max_range = max_range
+        self.max_tilt = max_tilt
+        self.nav_ratio = nav_ratio
+        self.min_pixels = min_pixels
+        self.rock_range = rock_range
+        self.rock_max_tilt = rock_max_tilt
+        self.rock_min_pixels = rock_min_pixels
+        self.tilt_range = tilt_range
+        self.obstacle_range = obstacle_range
+        self.nav = np.zeros((size, size), np.float32)
+        self.obs = np.zeros((size, size), np.float32)
+        self.seen = np.zeros((size, size), np.float32)
+        self.seen_near = np.zeros((size, size), np.float32)
+        self.rocks = RockCatalog()
+        self.frames_used = 0
+        self.frames_rejected = 0
+        # Pixels of the top-down view that may vote: in the field of view and in range.
+        in_range = (perception.FOV_MASK > 0) & (perception.GRID_DISTS <= max_range * perception.SCALE)
+        self._pixels = np.flatnonzero(in_range)
+        self._pixel_dists = perception.GRID_DISTS.ravel()[self._pixels] / perception.SCALE
+        # Far obstacle pixels are often floor (darker with distance, or hidden behind a wall):
+        # they weigh (obstacle_range / d)^2 beyond obstacle_range. Far navigable pixels are
+        # rarely wrong and weigh 1.
+        self._near = self._pixel_dists <= near_range
+        self._obs_weight = np.minimum(1.0, (obstacle_range / np.maximum(self._pixel_dists, 1e-3)) ** 2)
+        rock_zone = (perception.FOV_MASK > 0) & (perception.GRID_DISTS <= rock_range * perception.SCALE)
+        self._rock_zone = rock_zone
+        self._navigable: np.ndarray | None = None
+        self._obstacle: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ updates
+    def update(self, pos: tuple[float, float], yaw: float, pitch: float, roll: float,
+               nav: np.ndarray, obstacles: np.ndarray, rock: np.ndarray, tick: int = 0) -> bool:
+        """Add one camera frame's votes (masks in the report's top-down frame, 0/1 uint8).
+
+        ``pos`` m and ``yaw`` deg are the world pose; ``pitch``/``roll`` deg (any wrap).
+        Returns whether the frame passed the attitude gate and voted.
+        """
+        x, y = float(pos[0]), float(pos[1])
+        if is_level(pitch, roll, self.rock_max_tilt):
+            self._add_rock(x, y, yaw, rock, tick)
+        if not is_level(pitch, roll, self.max_tilt):
+            self.frames_rejected += 1
+            return False
+        tilt = max(abs(wrap_degrees(pitch)), abs(wrap_degrees(roll)))
+        reach = self.tilt_range / tilt if tilt > 0 else math.inf
+        if reach < self.max_range:
+            keep = self._pixel_dists <= reach
+            pixels, obs_weight, near = self._pixels[keep], self._obs_weight[keep], self._near[keep]
+        else:
+            pixels, obs_weight, near = self._pixels, self._obs_weight, self._near
+        cells = perception.world_cell_index(x, y, float(yaw)).ravel()[pixels]
+        n = self.size * self.size
+        shape = (self.size, self.size)
+        self.seen += np.bincount(cells, minlength=n).reshape(shape)
+        self.seen_near += np.bincount(cells[near], minlength=n).reshape(shape)
+        nav_px = nav.ravel()[pixels].astype(bool)
+        obs_px = obstacles.ravel()[pixels].astype(bool)
+        self.nav += np.bincount(cells[nav_px], minlength=n).reshape(shape)
+        self.obs += np.bincount(cells[obs_px], weights=obs_weight[obs_px], minlength=n).reshape(shape)
+        self.frames_used += 1
+        self._navigable = self._obstacle = None
+        return True
+
+    def _add_rock(self, x: float, y: float, yaw: float, rock: np.ndarray, tick: int) -> None:
+        mask = (rock > 0) & self._rock_zone
+        count = int(np.count_nonzero(mask))
+        if count < self.rock_min_pixels:
+            return
+        dists = perception.GRID_DISTS[mask]
+        i = int(np.argmin(dists))
+        gx, gy = perception.GRID_X[mask][i], perception.GRID_Y[mask][i]
+        # The nearest pixel is the rock's foot; its centre is a little farther (~0.08 m).
+        d = float(dists[i]) / perception.SCALE + 0.08
+        bearing = math.atan2(gy, gx) + math.radians(yaw)
+        wx, wy = x + d * math.cos(bearing), y + d * math.sin(bearing)
+        self.rocks.add(wx, wy, tick, weight=1.0 / (0.5 + d))
+
+    # ------------------------------------------------------------------ decisions
+    @property
+    def navigable(self) -> np.ndarray:
+        """bool (size, size) ``[y, x]``: cells decided navigable."""
+        if self._navigable is None:
+            votes = self.nav + self.obs
+            self._navigable = (self.nav >= self.min_pixels) & (self.nav >= self.nav_ratio * votes)
+        return self._navigable
+
+    @property
+    def obstacle(self) -> np.ndarray:
+        """bool (size, size) ``[y, x]``: cells decided obstacle (enough votes, not navigable)."""
+        if self._obstacle is None:
+            self._obstacle = (self.obs >= self.min_pixels) & ~self.navigable
+        return self._obstacle
+
+    def known(self, min_seen: float = 60.0) -> np.ndarray:
+        """Cells with nothing more to learn: decided navigable (navigable pixels are right at
+        any range), or covered with ``min_seen`` pixels from within ``near_range`` m (far
+        obstacle pixels are often floor hidden behind a bend or darkened by distance, so a far
+        "obstacle" is still worth a closer look)."""
+        return self.navigable | (self.seen_near >= min_seen)
+
+    def write_worldmap(self, worldmap: np.ndarray) -> None:
+        """Write the decisions into the starter's world map, in place.
+
+        ``worldmap`` is (size, size, 3) float32 ``[y, x, (obstacle, rock, navigable)]``: 255 on
+        decided obstacle / rock / navigable cells, 0 elsewhere (scored by
+        ``supporting_functions.map_statistics``, drawn by ``map_view``).
+        """
+        worldmap[:, :, 0] = self.obstacle * np.float32(255)
+        worldmap[:, :, 2] = self.navigable * np.float32(255)
+        worldmap[:, :, 1] = 0
+        for rock in self.rocks.rocks:
+            if rock.sightings >= 2 and rock.state != "abandoned":
+                cx = min(max(int(rock.x), 0), self.size - 1)
+                cy = min(max(int(rock.y), 0), self.size - 1)
+                worldmap[cy, cx, 1] = 255
+
+
+def main() -> None:
+    """Map Udacity's real test_dataset with the evidence grid and print the scores."""
+    import argparse
+    from pathlib import Path
+
+    from supporting_functions import (iter_recording_images, load_ground_truth, map_statistics,
+                                      read_recording)
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("dataset", type=Path, nargs="?",
+                        default=Path(__file__).resolve().parents[1].parent / "shared" / "udacity" / "test_dataset")
+    args = parser.parse_args()
+    truth = load_ground_truth(args.dataset.parent / "calibration_images" / "map_bw.png")
+    grid = EvidenceGrid()
+    frames = read_recording(args.dataset)
+    for tick, (row, image) in enumerate(iter_recording_images(frames)):
+        _, nav, obs, rock = perception.segment(image)
+        grid.update((row.x, row.y), row.yaw, row.pitch, row.roll, nav, obs, rock, tick)
+    worldmap = np.zeros((WORLD_SIZE, WORLD_SIZE, 3), np.float32)
+    grid.write_worldmap(worldmap)
+    stats = map_statistics(worldmap, truth, None)
+    print(f"{len(frames)} frames, {grid.frames_used} used: mapped {stats.mapped} %, "
+          f"fidelity {stats.fidelity} %, rocks seen {len(grid.rocks.rocks)}")
+
+
+if __name__ == "__main__":
+    main()

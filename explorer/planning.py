@@ -1,0 +1,222 @@
+"""Planning on the rover's own map: cost grid with clearance, frontiers, shortest paths.
+
+Cost grid. A cell is *free* if the evidence grid decided it navigable and recovery has not
+marked it blocked. Its clearance ``c`` is its Euclidean distance (m, cell centres) to the
+nearest non-free cell (``scipy.ndimage.distance_transform_edt``): 1 next to a wall. The cost of
+a metre of travel through a free cell is
+
+    cost = 1 + clearance_weight * max(0, safe_clearance - c)^2
+
+so paths keep to the middle of corridors and only cut corners where there is room; non-free
+cells are impassable (``inf``).
+
+Shortest paths. ``skimage.graph.MCP_Geometric`` (Dijkstra on the 8-connected grid, each move
+costing its length times the mean cost of its two cells) gives the cumulative cost from the
+rover's cell to every cell in one pass; paths to any end cell are then a ``traceback``.
+
+Frontiers. A frontier cell is a free cell with an 8-neighbour the camera has not yet covered
+(``EvidenceGrid.known``): where driving can still reveal map. Frontier cells are grouped into
+8-connected clusters (``scipy.ndimage.label``); each cluster's goal is its cheapest reachable
+cell, and the chosen cluster minimises
+
+    score = path_cost - gain_weight * min(size, gain_cap)
+
+(cheap to reach and large), excluding cells already given up (``exhausted``).
+
+Frames: world cells, 1 cell = 1 m, arrays ``grid[y, x]``; a cell's centre is (x + 0.5, y + 0.5).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy import ndimage
+from skimage.graph import MCP_Geometric
+
+EIGHT = np.ones((3, 3), bool)
+
+
+@dataclasses.dataclass
+class CostGrid:
+    """Free cells, their clearance (m) and the travel cost per metre (``inf`` = impassable)."""
+
+    free: np.ndarray
+    clearance: np.ndarray
+    cost: np.ndarray
+
+
+def cost_grid(navigable: np.ndarray, blocked: np.ndarray | None = None,
+              safe_clearance: float = 3.0, clearance_weight: float = 3.0,
+              force_free: tuple[int, int] | None = None) -> CostGrid:
+    """The cost grid of a map: ``navigable`` and ``blocked`` are bool ``[y, x]``.
+
+    ``force_free`` (x, y) is a cell made free whatever the map says (the rover's own cell, which
+    the camera never sees under it).
+    """
+    free = navigable.copy() if blocked is None else navigable & ~blocked
+    if force_free is not None:
+        fx, fy = force_free
+        if 0 <= fy < free.shape[0] and 0 <= fx < free.shape[1]:
+            free[fy, fx] = True
+    clearance = ndimage.distance_transform_edt(free)
+    shortfall = np.maximum(0.0, safe_clearance - clearance)
+    cost = np.where(free, 1.0 + clearance_weight * shortfall ** 2, np.inf)
+    return CostGrid(free, clearance, cost)
+
+
+def frontier_cells(free: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """bool ``[y, x]``: free cells with an unknown 8-neighbour (cells off the map are known)."""
+    unknown = ~known
+    near_unknown = ndimage.binary_dilation(unknown, structure=EIGHT, border_value=0)
+    return free & near_unknown
+
+
+@dataclasses.dataclass
+class Frontier:
+    """One cluster of frontier cells: ``cells`` (N, 2) as (y, x), its goal cell and path cost."""
+
+    cells: np.ndarray
+    goal: tuple[int, int]  # (x, y)
+    cost: float
+    score: float
+
+    @property
+    def size(self) -> int:
+        return len(self.cells)
+
+
+def frontier_clusters(frontier: np.ndarray, costs: np.ndarray, gain_weight: float = 1.0,
+                      gain_cap: int = 30, exhausted: np.ndarray | None = None,
+                      min_size: int = 1) -> list[Frontier]:
+    """Reachable frontier clusters, best first.
+
+    ``costs`` is the cumulative path cost from the rover (``inf`` = unreachable);
+    ``exhausted`` (bool ``[y, x]``) cells never count as frontier.
+    """
+    if exhausted is not None:
+        frontier = frontier & ~exhausted
+    labels, n = ndimage.label(frontier, structure=EIGHT)
+    if n == 0:
+        return []
+    ys, xs = np.nonzero(labels)
+    lab = labels[ys, xs]
+    c = costs[ys, xs]
+    order = np.lexsort((c, lab))  # by label, then cost
+    ys, xs, lab, c = ys[order], xs[order], lab[order], c[order]
+    starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
+    ends = np.r_[starts[1:], len(lab)]
+    out = []
+    for s, e in zip(starts, ends):
+        size = int(e - s)
+        if size < min_size or not np.isfinite(c[s]):
+            continue
+        score = float(c[s]) - gain_weight * min(size, gain_cap)
+        out.append(Frontier(np.stack([ys[s:e], xs[s:e]], axis=1), (int(xs[s]), int(ys[s])),
+                            float(c[s]), score))
+    out.sort(key=lambda f: f.score)
+    return out
+
+
+class PathPlanner:
+    """Cumulative costs from one start cell over a cost grid, and paths from them.
+
+    ``plan(grid, start)`` runs one Dijkstra pass (``MCP_Geometric.find_costs``); afterwards
+    ``cost_to(cell)`` and ``path_to(cell)`` are cheap. Cells are (x, y).
+    """
+
+    def __init__(self) -> None:
+        self.start: tuple[int, int] | None = None
+        self.costs: np.ndarray | None = None
+        self._mcp: MCP_Geometric | None = None
+
+    def plan(self, grid: CostGrid, start: tuple[int, int]) -> np.ndarray:
+        """Cumulative cost (m, weighted) from ``start`` (x, y) to every cell; ``inf`` if none."""
+        self.start = start
+        self._mcp = MCP_Geometric(grid.cost, fully_connected=True)
+        self.costs, _ = self._mcp.find_costs([(start[1], start[0])])
+        return self.costs
+
+    def cost_to(self, cell: tuple[int, int]) -> float:
+        x, y = cell
+        if self.costs is None or not (0 <= y < self.costs.shape[0] and 0 <= x < self.costs.shape[1]):
+            return float("inf")
+        return float(self.costs[y, x])
+
+    def path_to(self, cell: tuple[int, int]) -> np.ndarray | None:
+        """World points (N, 2) in metres (cell centres) from the start to ``cell``, or None
+        when no path exists."""
+        if not np.isfinite(self.cost_to(cell)):
+            return None
+        rc = np.asarray(self._mcp.traceback((cell[1], cell[0])), float)
+        return smooth_path(rc[:, ::-1] + 0.5)
+
+    def best_cell_near(self, x: float, y: float, radius: float,
+                       free: np.ndarray) -> tuple[int, int] | None:
+        """The cheapest reachable free cell within ``radius`` m of world point (x, y), with the
+        distance to the point counted too (cost + 2 * distance), or None."""
+        if self.costs is None:
+            return None
+        r = int(np.ceil(radius))
+        cx, cy = int(x), int(y)
+        y0, y1 = max(cy - r, 0), min(cy + r + 1, free.shape[0])
+        x0, x1 = max(cx - r, 0), min(cx + r + 1, free.shape[1])
+        if y0 >= y1 or x0 >= x1:
+            return None
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        d = np.hypot(xx + 0.5 - x, yy + 0.5 - y)
+        score = self.costs[y0:y1, x0:x1] + 2.0 * d
+        score = np.where((d <= radius) & free[y0:y1, x0:x1], score, np.inf)
+        i = int(np.argmin(score))
+        if not np.isfinite(score.flat[i]):
+            return None
+        return int(xx.flat[i]), int(yy.flat[i])
+
+
+def smooth_path(path: np.ndarray, window: int = 5, passes: int = 2) -> np.ndarray:
+    """Moving-average smoothing of a grid path (world points, m), ends kept: the 8-connected
+    staircase becomes a curve that pure pursuit can follow without zigzagging."""
+    if len(path) < 3:
+        return path
+    out = path.copy()
+    half = window // 2
+    for _ in range(passes):
+        padded = np.vstack([np.repeat(out[:1], half, 0), out, np.repeat(out[-1:], half, 0)])
+        kernel = np.ones(window) / window
+        sm = np.stack([np.convolve(padded[:, k], kernel, mode="valid") for k in (0, 1)], axis=1)
+        sm[0], sm[-1] = path[0], path[-1]
+        out = sm
+    return out
+
+
+def path_blocked(path: np.ndarray, free: np.ndarray, skip: int = 1) -> bool:
+    """Whether any cell of ``path`` (world points, m) after the first ``skip`` is not free."""
+    cells = path[skip:].astype(int)
+    if len(cells) == 0:
+        return False
+    return not bool(free[cells[:, 1], cells[:, 0]].all())
+
+
+def main() -> None:
+    """Plan on a small hand-made map: print the frontiers and the path to the best one."""
+    nav = np.zeros((20, 30), bool)
+    nav[2:8, 2:28] = True  # a corridor
+    nav[8:18, 20:26] = True  # a branch going down
+    known = nav.copy()
+    known[:, :] = True
+    known[14:20, 18:28] = False  # the end of the branch is unexplored
+    grid = cost_grid(nav)
+    planner = PathPlanner()
+    costs = planner.plan(grid, (3, 4))
+    fronts = frontier_clusters(frontier_cells(grid.free, known), costs)
+    for f in fronts:
+        print(f"frontier of {f.size} cells, goal {f.goal}, cost {f.cost:.1f}, score {f.score:.1f}")
+    path = planner.path_to(fronts[0].goal)
+    canvas = np.where(nav, ".", "#").astype("<U1")
+    canvas[~known & nav] = "?"
+    for px, py in path.astype(int):
+        canvas[py, px] = "*"
+    print("\n".join("".join(row) for row in canvas))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,372 @@
+"""The explorer autopilot (issue #7): mapping, planning, control, recovery, decisions, missions."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import UDACITY, requires_udacity
+
+import perception
+from explorer import control, mapping, planning, recovery
+from explorer.autopilot import ExplorerAutopilot, FrameClock
+from explorer.control import PurePursuit
+from supporting_functions import WORLD_SIZE, map_statistics
+
+
+# --------------------------------------------------------------------------- mapping
+def _masks(kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Top-down masks (nav, obstacles, rock) where every pixel in view is ``kind``."""
+    fov = (perception.FOV_MASK > 0).astype(np.uint8)
+    zero = np.zeros_like(fov)
+    return {"nav": (fov, zero, zero), "obs": (zero, fov, zero)}[kind]
+
+
+def test_level_gate_wraps_0_360():
+    assert mapping.is_level(359.7, 0.2, 0.5)
+    assert mapping.is_level(0.3, 359.6, 0.5)
+    assert not mapping.is_level(358.0, 0.0, 0.5)
+    assert not mapping.is_level(0.0, 1.2, 0.5)
+    assert mapping.wrap_degrees(359.0) == pytest.approx(-1.0)
+
+
+def test_evidence_grid_votes_and_decides_by_balance():
+    grid = mapping.EvidenceGrid()
+    nav, obs, rock = _masks("nav")
+    assert grid.update((100.0, 100.0), 0.0, 0.0, 0.0, nav, obs, rock)
+    assert grid.navigable[100, 103] and not grid.obstacle[100, 103]
+    assert not grid.navigable[100, 97]  # behind the rover: never in view
+    # One obstacle view against one navigable view: a 0.5 share, below nav_ratio 0.6.
+    grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *_masks("obs"))
+    assert not grid.navigable[100, 103] and grid.obstacle[100, 103]
+    # Counts, not Listing 10's overwrite: two more navigable views give 3 of 4 and win again,
+    # and the last view alone does not decide.
+    grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *_masks("nav"))
+    grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *_masks("nav"))
+    grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *_masks("obs"))
+    assert grid.navigable[100, 103]  # 3 of 5
+    assert grid.nav[100, 103] == pytest.approx(3 * grid.obs[100, 103] / 2, rel=1e-3)
+
+
+def test_evidence_grid_rejects_tilted_frames():
+    grid = mapping.EvidenceGrid(max_tilt=1.0)
+    nav, obs, rock = _masks("nav")
+    assert not grid.update((100.0, 100.0), 0.0, 1.5, 0.0, nav, obs, rock)
+    assert not grid.update((100.0, 100.0), 0.0, 0.0, 358.0, nav, obs, rock)
+    assert grid.nav.sum() == 0 and grid.frames_rejected == 2
+    assert grid.update((100.0, 100.0), 0.0, 359.5, 0.3, nav, obs, rock)
+
+
+def test_evidence_grid_range_gate_and_tilt_range():
+    grid = mapping.EvidenceGrid(max_range=5.0, tilt_range=1e9)
+    nav, obs, rock = _masks("nav")
+    grid.update((100.0, 100.0), 0.0, 0.0, 0.0, nav, obs, rock)
+    assert grid.navigable[100, 103] and grid.nav[100, 107] == 0  # 7 m ahead: out of range
+    # Tilted, the usable range shrinks: tilt_range / tilt = 2 m at 1 degree.
+    grid = mapping.EvidenceGrid(max_range=5.0, tilt_range=2.0, max_tilt=2.0)
+    grid.update((100.0, 100.0), 0.0, 1.0, 0.0, nav, obs, rock)
+    assert grid.nav[100, 101] > 0 and grid.nav[100, 103] == 0
+
+
+def test_far_obstacle_pixels_weigh_less():
+    grid = mapping.EvidenceGrid(obstacle_range=4.0)
+    nav, obs, rock = _masks("obs")
+    grid.update((100.0, 100.0), 0.0, 0.0, 0.0, nav, obs, rock)
+    near, far = grid.obs[100, 102], grid.obs[100, 108]
+    assert near > 50 and 0 < far < 0.4 * near
+
+
+def test_rocks_from_the_rock_mask_merge_and_write_to_the_worldmap():
+    grid = mapping.EvidenceGrid()
+    nav, obs, _ = _masks("nav")
+    rock = np.zeros_like(nav)
+    # a rock 3 m ahead, 1 m to the left: rover-frame pixel x = 30, y = 10
+    row, col = perception.IMAGE_HEIGHT - 30, perception.IMAGE_WIDTH // 2 - 10
+    rock[row - 2:row + 1, col - 1:col + 2] = 1
+    for tick in range(2):
+        grid.update((50.0, 60.0), 90.0, 0.0, 0.0, nav, obs, rock, tick)
+    assert len(grid.rocks.rocks) == 1
+    r = grid.rocks.rocks[0]
+    # yaw 90: forward is +y, left is -x
+    assert r.sightings == 2 and abs(r.x - 49.0) < 0.4 and abs(r.y - 63.1) < 0.4
+    worldmap = np.zeros((WORLD_SIZE, WORLD_SIZE, 3), np.float32)
+    grid.write_worldmap(worldmap)
+    assert worldmap[63, 48:50, 1].max() == 255 and worldmap[:, :, 2].max() == 255
+    assert worldmap[:, :, 2].dtype == np.float32
+
+
+@requires_udacity
+def test_real_frames_replay_reaches_the_bar():
+    """Issue #7: >= 95 % fidelity at >= 14 % mapped on Udacity's real test_dataset."""
+    import replay
+    from supporting_functions import load_ground_truth
+
+    truth = load_ground_truth(UDACITY / "calibration_images" / "map_bw.png")
+    samples = replay.load_samples(UDACITY / "spawn_points.json")
+    report, _ = replay.replay(UDACITY / "test_dataset", truth, samples, progress=False,
+                              autopilot="explorer")
+    assert report["fidelity_percent"] >= 95.0
+    assert report["mapped_percent"] >= 14.0
+    assert report["rocks_located"] >= 1
+
+
+# --------------------------------------------------------------------------- planning
+def _corridor() -> np.ndarray:
+    nav = np.zeros((20, 30), bool)
+    nav[2:8, 2:28] = True
+    nav[8:18, 20:26] = True
+    return nav
+
+
+def test_cost_grid_clearance_and_impassable():
+    grid = planning.cost_grid(_corridor())
+    assert np.isinf(grid.cost[0, 0]) and np.isinf(grid.cost[10, 5])
+    assert grid.clearance[2, 10] == 1 and grid.clearance[4, 10] == 3
+    assert grid.cost[2, 10] > grid.cost[4, 10] == 1.0
+
+
+def test_planner_finds_a_path_and_reports_none_without_one():
+    nav = _corridor()
+    planner = planning.PathPlanner()
+    planner.plan(planning.cost_grid(nav), (3, 4))
+    path = planner.path_to((22, 16))
+    assert path is not None and np.allclose(path[0], (3.5, 4.5)) and np.allclose(path[-1], (22.5, 16.5))
+    cells = path.astype(int)
+    assert nav[cells[:, 1], cells[:, 0]].all()
+    # Cut the branch off: no path.
+    nav[9, :] = False
+    planner.plan(planning.cost_grid(nav), (3, 4))
+    assert planner.path_to((22, 16)) is None and math.isinf(planner.cost_to((22, 16)))
+
+
+def test_planner_keeps_to_the_middle():
+    nav = np.zeros((12, 40), bool)
+    nav[1:11, 1:39] = True
+    planner = planning.PathPlanner()
+    planner.plan(planning.cost_grid(nav), (3, 2))
+    path = planner.path_to((36, 2))  # both ends near the lower wall
+    assert path[:, 1].max() > 3.5  # it swings away from the wall on the way
+
+
+def test_frontier_extraction_and_choice():
+    nav = _corridor()
+    known = np.ones_like(nav)
+    known[14:20, 18:28] = False  # the branch's end is unexplored
+    known[0:10, 0:2] = False  # a tiny unknown patch by the start
+    grid = planning.cost_grid(nav)
+    cells = planning.frontier_cells(grid.free, known)
+    assert cells[13, 22] and cells[2, 2] and not cells[5, 10]
+    costs = planning.PathPlanner().plan(grid, (10, 4))
+    fronts = planning.frontier_clusters(cells, costs, gain_weight=1.0)
+    assert len(fronts) == 2
+    assert fronts[0].size > fronts[1].size  # the big far one wins on gain
+    assert nav[fronts[0].goal[1], fronts[0].goal[0]]
+    # Exhausted cells are left out; an unreachable cluster is not offered.
+    none = planning.frontier_clusters(cells, np.full(nav.shape, np.inf))
+    assert none == []
+
+
+def test_path_blocked():
+    path = np.array([[1.5, 1.5], [2.5, 1.5], [3.5, 1.5]])
+    free = np.ones((4, 5), bool)
+    assert not planning.path_blocked(path, free)
+    free[1, 3] = False
+    assert planning.path_blocked(path, free)
+
+
+# --------------------------------------------------------------------------- control
+def test_steer_for_curvature_accounts_for_the_speed_dependent_wheel_angle():
+    assert control.wheel_gain(0.0) == pytest.approx(1.0)
+    assert control.wheel_gain(5.0) == pytest.approx(1 / 3)
+    slow, fast = control.steer_for_curvature(0.1, 0.0), control.steer_for_curvature(0.1, 4.0)
+    assert 0 < slow < fast <= 15.0
+    assert control.steer_for_curvature(-10.0, 2.0) == -15.0
+
+
+def test_pure_pursuit_steers_towards_the_path_and_turns_in_place_when_behind():
+    path = np.array([[x, 5.0] for x in np.arange(0, 20, 0.5)])
+    pp = PurePursuit()
+    cmd = pp.command((0.0, 4.3, 0.0), 1.0, path)  # path is to the left
+    assert cmd.steer > 0 and not cmd.turning_in_place and -15 <= cmd.steer <= 15
+    pp.reset()
+    cmd = pp.command((0.0, 5.0, 180.0), 0.0, path)  # facing away, stopped
+    assert cmd.turning_in_place and cmd.throttle == 0 and cmd.brake == 0 and abs(cmd.steer) == 15
+    pp.reset()
+    cmd = pp.command((0.0, 5.0, 180.0), 2.0, path)  # facing away at speed: brake first
+    assert cmd.brake > 0 and cmd.throttle == 0
+
+
+def test_pure_pursuit_brakes_before_the_end_of_the_path():
+    path = np.array([[x, 0.0] for x in np.arange(0, 6, 0.5)])
+    pp = PurePursuit()
+    far = pp.target_speed(0.0, 5.0, 20.0, (math.inf, 0.0))
+    near = pp.target_speed(0.0, 5.0, 0.5, (math.inf, 0.0))
+    turn = pp.target_speed(0.0, 5.0, 20.0, (1.0, 90.0))
+    assert far > turn and far > near and near < 1.2
+    cmd = pp.command((5.0, 0.0, 0.0), 2.5, path)
+    assert cmd.brake > 0 and cmd.throttle == 0
+
+
+def test_control_demo_follows_an_l_path(capsys):
+    control.main()
+    assert "arrived" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- recovery
+def test_stuck_detector_uses_the_pose_not_the_speed():
+    det = recovery.StuckDetector(window=10, min_progress=0.3, min_turn=10.0)
+    assert not any(det.update((5.0, 5.0, 0.0), True) for _ in range(9))
+    assert det.update((5.0, 5.0, 0.0), True)
+    det.reset()
+    assert not any(det.update((5.0 + 0.1 * i, 5.0, 0.0), True) for i in range(20))  # moving
+    det.reset()
+    assert not any(det.update((5.0, 5.0, 3.0 * i), True) for i in range(20))  # turning in place
+    det.reset()
+    assert not any(det.update((5.0, 5.0, 0.0), False) for _ in range(20))  # stopped on purpose
+
+
+def test_recovery_escalates_reverse_turn_mark_abandon():
+    rec = recovery.Recovery(fps=10, reverse_s=1.0, turn_s=1.0)
+    pose = (10.0, 10.0, 0.0)
+    names = []
+    tick = 0
+    for _ in range(4):
+        names.append(rec.start(tick, pose, wanted_steer=5.0))
+        cmd = rec.command(tick)
+        if names[-1] == "reverse":
+            assert cmd.throttle < 0 and cmd.steer == -15  # back up, wheels turned away
+        if names[-1] == "turn":
+            assert cmd.throttle == 0 and cmd.brake == 0 and cmd.steer == 15  # in place
+        while rec.command(tick) is not None:
+            tick += 1
+    assert names == ["reverse", "turn", "mark", "abandon"]
+    rec.progress((13.0, 10.0, 0.0))
+    assert rec.level == 0  # progress resets the ladder
+
+
+def test_cells_ahead_are_in_front():
+    cells = recovery.cells_ahead((10.5, 10.5, 90.0))
+    ys = [c[1] for c in cells]
+    assert min(ys) >= 10 and max(ys) <= 12 and (10, 11) in cells
+
+
+def test_stuck_autopilot_marks_blocking_cells_and_abandons_its_rock():
+    pilot = _pilot()
+    pilot.mode = "approach"
+    pilot.target_rock = pilot.grid.rocks.add(20.0, 10.0, 0)
+    pose = (10.5, 10.5, 0.0)
+    steps = [pilot._stuck(100 + 200 * i, pose) for i in range(4)]
+    assert pilot.recovery.history == ["reverse", "turn", "mark", "abandon"]
+    assert steps[0].throttle < 0
+    assert pilot.blocked_until[10, 11] > 100  # the cell ahead
+    assert pilot.blocked_until[10, 10] < 0  # never the rover's own cell
+    assert pilot.grid.rocks.rocks[0].state == "abandoned" and pilot.mode == "explore"
+
+
+# --------------------------------------------------------------------------- decisions
+def _pilot(**options) -> ExplorerAutopilot:
+    truth = np.zeros((WORLD_SIZE, WORLD_SIZE, 3), np.uint8)
+    pilot = ExplorerAutopilot.create(truth, **options)
+    pilot.rover.pos, pilot.rover.yaw, pilot.rover.vel = (10.5, 10.5), 0.0, 0.0
+    pilot.start_pose = (10.5, 10.5, 0.0)
+    return pilot
+
+
+def test_frame_clock_counts_frames_not_telemetries():
+    clock = FrameClock(chains=3)
+    ticks = 0
+    for _frame in range(10):  # 10 moving frames, 3 chains each
+        ticks += clock.update(True)
+        ticks += clock.update(False)
+        ticks += clock.update(False)
+    assert ticks == 10 and clock.chains == 3
+    for _ in range(30):  # standing still: identical frames, 3 telemetries each
+        ticks += clock.update(False)
+    assert ticks == 20
+    one = FrameClock(chains=3)
+    for _ in range(40):  # one chain: every telemetry is a new frame
+        one.update(True)
+    assert one.tick == 39 and one.chains == 1
+
+
+def test_pickup_only_when_near_and_stopped_and_not_picking_up():
+    pilot = _pilot()
+    pilot.rover.near_sample, pilot.rover.vel = True, 1.0
+    cmd, pickup = pilot._decide(10, (10.5, 10.5, 0.0))
+    assert not pickup and cmd.brake > 0 and cmd.throttle == 0  # moving: brake first
+    pilot.rover.vel = 0.0
+    cmd, pickup = pilot._decide(11, (10.5, 10.5, 0.0))
+    assert pickup and pilot.mode == "pickup"
+    cmd, pickup = pilot._decide(12, (10.5, 10.5, 0.0))
+    assert not pickup  # not again at once
+    pilot.rover.picking_up = True
+    cmd, pickup = pilot._decide(20, (10.5, 10.5, 0.0))
+    assert not pickup and cmd.throttle == 0
+    pilot.rover.near_sample = False
+    cmd, pickup = pilot._decide(30, (10.5, 10.5, 0.0))
+    assert not pickup
+
+
+def test_pickup_done_marks_the_rock_collected():
+    pilot = _pilot()
+    rock = pilot.grid.rocks.add(11.3, 10.5, 0)
+    twin = pilot.grid.rocks.add(12.9, 10.5, 0)  # a second, offset estimate of the same rock
+    assert twin is not rock
+    pilot.target_rock, pilot.mode = rock, "approach"
+    pilot.rover.picking_up = True
+    pilot._decide(1, (10.5, 10.5, 0.0))
+    pilot.rover.picking_up = False
+    pilot._decide(2, (10.5, 10.5, 0.0))
+    assert rock.state == "collected" and twin.state == "collected" and pilot.mode == "explore"
+
+
+def test_goes_home_when_no_frontier_is_left_and_completes_there():
+    pilot = _pilot()
+    pilot.rover.sample_count = 0
+    # A fully known little room around the start: navigable and seen from near.
+    pilot.grid.nav[5:16, 5:16] = 1000
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    pilot._plan(5, (12.5, 10.5, 0.0))
+    assert pilot.mode == "home" and pilot.frontiers_exhausted
+    assert pilot.go_home_reason.startswith("all samples collected")
+    pilot.rover.pos = (10.9, 10.4)
+    cmd, _ = pilot._decide(40, (10.9, 10.4, 0.0))
+    assert pilot.completed and pilot.completed_at == pytest.approx(pilot.sim_time)
+    assert cmd.brake > 0
+    summary = pilot.summary()
+    assert summary["completed"] and summary["returned_home"] and summary["distance_to_start"] < 3
+
+
+def test_goes_home_at_the_time_budget():
+    pilot = _pilot(time_budget=10.0, fps=30.0)
+    pilot.clock.tick = 301
+    pilot._decide(301, (20.0, 10.5, 0.0))
+    assert pilot.mode == "home" and pilot.go_home_reason == "time budget"
+
+
+def test_frontier_left_means_exploring_not_home():
+    pilot = _pilot()
+    pilot.rover.sample_count = 0
+    pilot.grid.nav[5:16, 5:14] = 1000
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.grid.seen_near[5:16, 14:18] = 0  # east of the room: not seen closely yet
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    pilot._plan(5, (10.5, 10.5, 0.0))
+    assert pilot.mode == "explore" and pilot.path is not None and pilot.goal[0] >= 12
+
+
+# --------------------------------------------------------------------------- missions
+def test_small_mission_completes_with_every_sample_and_home():
+    """End to end, in process, over the wire format (3 chains per frame): World.generate(6)
+    with one sample 10 m from the start and a 45 s budget; ~60 simulated s, ~15 s of CPU."""
+    from roversim.inprocess import mission
+
+    report = mission("explorer", seed=0, duration=150.0, n_samples=1, generate=6,
+                     options={"time_budget": 45.0})
+    assert report["rocks_collected"] == 1 and report["rocks_located"] == 1, report
+    assert report["completed"] and report["returned_home"], report
+    assert report["completed_at"] < 150 and report["distance_to_start"] <= 3.0
+    assert not report["frozen_forever"] and report["pickups_requested"] == 1
+    assert report["fidelity_percent"] >= 95
