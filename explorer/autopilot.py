@@ -88,7 +88,7 @@ class ExplorerAutopilot(Autopilot):
 
     fps: float = 30.0
     chains: int = 3
-    time_budget: float = 780.0
+    time_budget: float = 750.0
     replan_every: int = 15
     arrive: float = 1.5
     home_radius: float = 3.0
@@ -96,6 +96,7 @@ class ExplorerAutopilot(Autopilot):
     goal_timeout: float = 40.0
     final_approach: float = 2.2
     unreachable_patience: int = 8
+    turn_weight: float = 10.0
     measure_work: bool = True
 
     def __post_init__(self) -> None:
@@ -416,7 +417,7 @@ class ExplorerAutopilot(Autopilot):
                 self.mode = "explore"
 
         cells = frontier_cells(grid.free, self.grid.known()) & ~self.exhausted
-        fronts = frontier_clusters(cells, costs)
+        fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight)
         self.frontiers_left = len(fronts)
         if not fronts and cells.any() and self.unreachable_plans < self.unreachable_patience:
             # Frontiers exist but none is reachable from here: often a tight spot (against a

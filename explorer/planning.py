@@ -87,11 +87,14 @@ class Frontier:
 
 def frontier_clusters(frontier: np.ndarray, costs: np.ndarray, gain_weight: float = 1.0,
                       gain_cap: int = 30, exhausted: np.ndarray | None = None,
-                      min_size: int = 1) -> list[Frontier]:
+                      min_size: int = 1, pose: tuple[float, float, float] | None = None,
+                      turn_weight: float = 0.0) -> list[Frontier]:
     """Reachable frontier clusters, best first.
 
     ``costs`` is the cumulative path cost from the rover (``inf`` = unreachable);
-    ``exhausted`` (bool ``[y, x]``) cells never count as frontier.
+    ``exhausted`` (bool ``[y, x]``) cells never count as frontier. With ``pose`` (x, y m, yaw
+    deg) a goal at bearing ``b`` from the heading costs ``turn_weight * |b| / 180`` more (turning
+    round is slow: in place at 45 deg/s, and the way back is usually mapped already).
     """
     if exhausted is not None:
         frontier = frontier & ~exhausted
@@ -111,6 +114,9 @@ def frontier_clusters(frontier: np.ndarray, costs: np.ndarray, gain_weight: floa
         if size < min_size or not np.isfinite(c[s]):
             continue
         score = float(c[s]) - gain_weight * min(size, gain_cap)
+        if pose is not None and turn_weight:
+            bearing = np.degrees(np.arctan2(ys[s] + 0.5 - pose[1], xs[s] + 0.5 - pose[0])) - pose[2]
+            score += turn_weight * abs((bearing + 180.0) % 360.0 - 180.0) / 180.0
         out.append(Frontier(np.stack([ys[s:e], xs[s:e]], axis=1), (int(xs[s]), int(ys[s])),
                             float(c[s]), score))
     out.sort(key=lambda f: f.score)
