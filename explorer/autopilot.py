@@ -118,7 +118,7 @@ class ExplorerAutopilot(Autopilot):
         self.backoff_until = -1
         self.last_plan = -10 ** 9
         self.cmd = Command(0.0, 0.0, 0.0)
-        self.pickup_sent_tick = -1
+        self.pickup_sent_tick = -10 ** 9
         self.was_picking = False
         self.collected = 0
         self.frontiers_left = 0
@@ -129,7 +129,8 @@ class ExplorerAutopilot(Autopilot):
         self.stuck_ticks = 0
         self.recoveries = 0
         self.plans = 0
-        self.work_ms: list[float] = []
+        self.work_ms: list[float] = []  # wall-clock ms of drive() per telemetry
+        self.work_cpu_ms: list[float] = []  # CPU ms of drive() per telemetry (load-independent)
         self._prev_frame = None
         self._prev_pose = None
         self._grid_costs = None
@@ -159,6 +160,7 @@ class ExplorerAutopilot(Autopilot):
         out = super().summary()
         d = self.distance_to_start()
         work = np.asarray(self.work_ms) if self.work_ms else np.zeros(1)
+        cpu = np.asarray(self.work_cpu_ms) if self.work_cpu_ms else np.zeros(1)
         out.update({
             "autopilot": "explorer",
             "completed": self.completed,
@@ -176,17 +178,22 @@ class ExplorerAutopilot(Autopilot):
             "frames_not_level": self.grid.frames_rejected,
             "work_ms_median": round(float(np.median(work)), 3),
             "work_ms_p99": round(float(np.percentile(work, 99)), 3),
+            "work_cpu_ms_median": round(float(np.median(cpu)), 3),
+            "work_cpu_ms_p99": round(float(np.percentile(cpu, 99)), 3),
         })
         return out
 
     # ------------------------------------------------------------------ one telemetry
     def drive(self, telemetry, frame) -> None:
-        t0 = time.perf_counter() if self.measure_work else 0.0
+        if not self.measure_work:
+            self._drive(frame)
+            return
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             self._drive(frame)
-        finally:
-            if self.measure_work:
-                self.work_ms.append((time.perf_counter() - t0) * 1e3)
+        finally:  # measurement only: no decision reads these clocks
+            self.work_ms.append((time.perf_counter() - t0) * 1e3)
+            self.work_cpu_ms.append((time.thread_time() - c0) * 1e3)
 
     def _drive(self, frame) -> None:
         rover = self.rover

@@ -93,6 +93,8 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
         "speedup": round(sim.time / wall, 1) if wall > 0 else None,
         "work_ms_median": summary.get("work_ms_median"),
         "work_ms_p99": summary.get("work_ms_p99"),
+        "work_cpu_ms_median": summary.get("work_cpu_ms_median"),
+        "work_cpu_ms_p99": summary.get("work_cpu_ms_p99"),
         "mode": summary.get("mode"),
         "go_home_reason": summary.get("go_home_reason"),
         "recoveries": summary.get("recoveries"),

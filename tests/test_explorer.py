@@ -370,3 +370,52 @@ def test_small_mission_completes_with_every_sample_and_home():
     assert report["completed_at"] < 150 and report["distance_to_start"] <= 3.0
     assert not report["frozen_forever"] and report["pickups_requested"] == 1
     assert report["fidelity_percent"] >= 95
+
+
+def test_repeated_telemetries_of_a_frame_get_the_same_answer_and_one_pickup():
+    import base64
+
+    import cv2
+
+    from rover_drive import Frame
+    from roversim.wire import telemetry_dict
+    from supporting_functions import parse_telemetry, update_rover
+
+    pilot = _pilot()
+    img = np.full((160, 320, 3), 200, np.uint8)
+    ok, jpeg = cv2.imencode(".jpg", img)
+    tel = telemetry_dict(steering_angle=0, throttle=0, brake=0, speed=0, x=10.5, y=10.5, pitch=0,
+                         yaw=0, roll=0, near_sample=True, picking_up=False, samples=[(11.3, 10.5)],
+                         image_jpeg=jpeg.tobytes())
+    answers = []
+    for _ in range(3):  # one frame on 3 chains, as the simulator sends it
+        answers.append(pilot.step(tel, now=0.0))
+    assert [a[0] for a in answers] == ["pickup", "data", "data"]
+    assert pilot.clock.tick == 0 and pilot.pickups_sent == 1
+
+
+def test_run_inprocess_answers_every_chain_and_stops_when_completed():
+    from roversim.inprocess import run_inprocess
+    from roversim.simulator import RoverSim
+    from roversim.world import World
+
+    class Pilot:
+        completed = False
+        calls = 0
+
+        def step(self, tel, now):
+            self.calls += 1
+            self.completed = self.calls >= 3 * 10  # done after 10 frames
+            return "data", {"throttle": "0.5", "brake": "0", "steering_angle": "0",
+                            "inset_image1": "", "inset_image2": ""}
+
+        def summary(self):
+            return {"mapped_percent": 1.0, "completed_at": 0.3}
+
+    sim = RoverSim(World.flat(), renderer=False)
+    sim.reset(seed=0)
+    pilot = Pilot()
+    report = run_inprocess(pilot, sim, duration=5.0, chains=3)
+    assert pilot.calls == 30 and sim.frame == 9  # stopped before stepping past frame 10
+    assert report["completed"] and report["frames"] == 9 and report["mapped_percent"] == 1.0
+    assert sim.command[0] == 0.5  # the answers reached the simulator through the wire format
