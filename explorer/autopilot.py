@@ -315,7 +315,7 @@ class ExplorerAutopilot(Autopilot):
         if rock is not None and rock.distance(pose[0], pose[1]) < 3.0:
             rock.state = "collected"
             for other in self.grid.rocks.rocks:  # duplicate sightings of the same rock
-                if other.state != "collected" and other.distance(rock.x, rock.y) < 2.0:
+                if other.state != "collected" and other.distance(rock.x, rock.y) < 3.0:
                     other.state = "collected"
         self.collected += 1
         self.target_rock = None
@@ -482,7 +482,12 @@ class ExplorerAutopilot(Autopilot):
             return None
         if tick < self.backoff_until:
             return Command(-0.3, 0.0, 0.0)
-        fx, fy = to_rover_frame(pose, (rock.x, rock.y))
+        # Close up, the latest sighting (from a few metres, in this frame) beats the average.
+        aim = (rock.x, rock.y)
+        if rock.last_xy is not None and tick - rock.last_seen <= int(0.5 * self.fps) and \
+                rock.last_range < 3.0:
+            aim = rock.last_xy
+        fx, fy = to_rover_frame(pose, aim)
         dist = math.hypot(fx, fy)
         if dist > self.final_approach:
             return None

@@ -27,7 +27,8 @@ The top-down view has 10 px per metre, so a fully seen cell gets about 100 pixel
 
 Rocks come from the camera's rock mask: the nearest rock pixel of a frame (the foot of the rock,
 where the flat-ground warp holds) is a rock sighting in world metres; sightings within
-``merge_radius`` m of a known rock refine it (see :class:`RockCatalog`).
+``merge_radius`` m of a known rock refine it, weighted by 1 / (0.3 + d)^2 for a sighting from
+d m away (see :class:`RockCatalog`).
 
 Frames: rover frame x forward, y left (warped pixels, 10 px = 1 m, ``perception.GRID_X/GRID_Y``);
 world frame x, y in metres, 1 cell = 1 m, arrays indexed ``grid[y, x]``; yaw in degrees CCW from
@@ -68,6 +69,8 @@ class Rock:
     last_seen: int = 0  # tick of the last sighting
     state: str = "pending"  # pending | collected | abandoned
     attempts: int = 0  # approaches given up so far
+    last_xy: tuple[float, float] | None = None  # position of the latest sighting, m
+    last_range: float = float("inf")  # its distance from the rover, m
 
     def distance(self, x: float, y: float) -> float:
         return math.hypot(self.x - x, self.y - y)
@@ -76,19 +79,21 @@ class Rock:
 class RockCatalog:
     """The rocks seen so far, merged by position."""
 
-    def __init__(self, merge_radius: float = 1.5) -> None:
+    def __init__(self, merge_radius: float = 2.5) -> None:
         self.merge_radius = merge_radius
         self.rocks: list[Rock] = []
 
-    def add(self, x: float, y: float, tick: int, weight: float = 1.0) -> Rock:
-        """Record a sighting at world (x, y) m; returns the (new or refined) rock."""
+    def add(self, x: float, y: float, tick: int, weight: float = 1.0,
+            distance: float = float("inf")) -> Rock:
+        """Record a sighting at world (x, y) m, made from ``distance`` m away; returns the (new
+        or refined) rock. Sightings are averaged with their ``weight`` (near ones weigh more)."""
         best = None
         for rock in self.rocks:
             d = rock.distance(x, y)
             if d <= self.merge_radius and (best is None or d < best.distance(x, y)):
                 best = rock
         if best is None:
-            best = Rock(x, y, last_seen=tick, weight=weight)
+            best = Rock(x, y, last_seen=tick, weight=weight, last_xy=(x, y), last_range=distance)
             self.rocks.append(best)
             return best
         if best.state == "collected":  # a rock we already carry cannot be seen there
@@ -99,6 +104,7 @@ class RockCatalog:
         best.weight = total
         best.sightings += 1
         best.last_seen = tick
+        best.last_xy, best.last_range = (x, y), distance
         return best
 
     def pending(self, min_sightings: int = 2) -> list[Rock]:
@@ -201,7 +207,8 @@ class EvidenceGrid:
         d = float(dists[i]) / perception.SCALE + 0.08
         bearing = math.atan2(gy, gx) + math.radians(yaw)
         wx, wy = x + d * math.cos(bearing), y + d * math.sin(bearing)
-        self.rocks.add(wx, wy, tick, weight=1.0 / (0.5 + d))
+        # The warp's range error grows with distance squared (pitch): weigh by 1 / d^2.
+        self.rocks.add(wx, wy, tick, weight=1.0 / (0.3 + d) ** 2, distance=d)
 
     # ------------------------------------------------------------------ decisions
     @property

@@ -311,7 +311,7 @@ def test_pickup_only_when_near_and_stopped_and_not_picking_up():
 def test_pickup_done_marks_the_rock_collected():
     pilot = _pilot()
     rock = pilot.grid.rocks.add(11.3, 10.5, 0)
-    twin = pilot.grid.rocks.add(12.9, 10.5, 0)  # a second, offset estimate of the same rock
+    twin = pilot.grid.rocks.add(14.0, 10.5, 0)  # a second, offset estimate of the same rock
     assert twin is not rock
     pilot.target_rock, pilot.mode = rock, "approach"
     pilot.rover.picking_up = True
