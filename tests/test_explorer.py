@@ -419,3 +419,15 @@ def test_run_inprocess_answers_every_chain_and_stops_when_completed():
     assert pilot.calls == 30 and sim.frame == 9  # stopped before stepping past frame 10
     assert report["completed"] and report["frames"] == 9 and report["mapped_percent"] == 1.0
     assert sim.command[0] == 0.5  # the answers reached the simulator through the wire format
+
+
+def test_rock_catalog_trusts_near_sightings_and_merges_duplicates():
+    cat = mapping.RockCatalog(merge_radius=2.5)
+    far = cat.add(10.0, 10.0, 0, weight=1.0 / (0.3 + 7.0) ** 2, distance=7.0)
+    near = cat.add(11.5, 10.0, 1, weight=1.0 / (0.3 + 1.0) ** 2, distance=1.0)
+    assert near is far and len(cat.rocks) == 1
+    assert far.x > 11.4 and far.sightings == 2 and far.last_xy == (11.5, 10.0)
+    other = cat.add(20.0, 10.0, 2)
+    assert other is not far and len(cat.pending(min_sightings=1)) == 2
+    far.state = "collected"
+    assert cat.add(11.4, 10.1, 3) is far and far.sightings == 2  # a carried rock learns nothing
