@@ -479,11 +479,13 @@ class RoverServer:
 
     def __init__(self, ground_truth: np.ndarray, image_folder: Path | None = None,
                  snapshots: Path | None = None, snapshot_every: float | None = None,
-                 autopilot: str = DEFAULT_AUTOPILOT, ground_truth_path: Path | None = None):
+                 autopilot: str = DEFAULT_AUTOPILOT, ground_truth_path: Path | None = None,
+                 autopilot_options: dict | None = None):
         from flask import Flask
         import socketio
 
         self.autopilot_cls = autopilot_class(autopilot)
+        self.autopilot_options = dict(autopilot_options or {})
         self.ground_truth = ground_truth
         self.snapshots = snapshots
         self.snapshot_every = snapshot_every
@@ -523,8 +525,8 @@ class RoverServer:
     # Handlers ------------------------------------------------------------- #
     def on_connect(self, sid, environ, auth=None):
         self.connections += 1
-        self.autopilots[sid] = self.autopilot_cls.create(self.ground_truth,
-                                                         name=f"connection {self.connections}")
+        self.autopilots[sid] = self.autopilot_cls.create(
+            self.ground_truth, name=f"connection {self.connections}", **self.autopilot_options)
         log.info("simulator connected from %s (connection %d)", environ.get("REMOTE_ADDR", "?"),
                  self.connections)
         # As the starter: one zero command starts a request/response chain.
@@ -549,7 +551,8 @@ class RoverServer:
         """The connection's autopilot, named when it starts driving."""
         autopilot = self.autopilots.get(sid)
         if autopilot is None:  # cannot happen with CompatServer; be safe anyway
-            autopilot = self.autopilots[sid] = self.autopilot_cls.create(self.ground_truth)
+            autopilot = self.autopilots[sid] = self.autopilot_cls.create(
+                self.ground_truth, **self.autopilot_options)
         if autopilot.frames == 0:  # rovers are named in the order they start driving
             self.rovers += 1
             autopilot.name = "rover" if self.rovers == 1 else f"rover{self.rovers}"
@@ -690,6 +693,16 @@ class RoverServer:
         self._stop_requested = True
 
 
+def autopilot_options(args: argparse.Namespace, fps: float | None = None) -> dict:
+    """Keyword options for ``Autopilot.create`` from the command line (the explorer's)."""
+    if args.autopilot != "explorer":
+        return {}
+    options = {"fps": fps if fps is not None else args.frame_rate}
+    if args.time_budget is not None:
+        options["time_budget"] = args.time_budget
+    return options
+
+
 def start_view(server: RoverServer, port: int):
     """Serve the live browser view of ``server`` on 127.0.0.1:``port`` (``liveview``)."""
     from liveview import LiveView
@@ -735,6 +748,13 @@ def build_parser() -> argparse.ArgumentParser:
                              "faithful perception and decision; 'explorer', mapping with an "
                              "evidence grid, frontier planning, sample collection and return "
                              "home")
+    parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
+                        help="explorer: simulated seconds after which it stops exploring and "
+                             "drives home (default: 750); it counts frames, never the wall clock")
+    parser.add_argument("--frame-rate", type=float, default=30.0, metavar="FPS",
+                        help="explorer, with Unity: the simulator's frames per second, which "
+                             "turns its frame count into simulated seconds (default: "
+                             "%(default)s; --sim uses --fps)")
     parser.add_argument("--view", action="store_true",
                         help="serve a live view (camera, vision image, world map with the "
                              "track, figures) in the browser on loopback; the URL is logged")
@@ -761,6 +781,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="start yaw in degrees (default: random from the seed)")
     sim.add_argument("--fps", type=float, default=30.0,
                      help="simulated frames per second (default: %(default)s)")
+    sim.add_argument("--in-process", action="store_true",
+                     help="drive the simulator in this process, without sockets: the same "
+                          "telemetry strings, 3 chains and answers as over the wire, so the same "
+                          "figures, faster (the wire mission, the default, is the one that "
+                          "proves Unity compatibility)")
     sim.add_argument("--record", type=Path, default=None, metavar="DIR",
                      help="record the run as a Udacity-format recording (robot_log.csv + IMG/)")
     sim.add_argument("--report", type=Path, default=None, metavar="JSON",
@@ -799,7 +824,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server = RoverServer(ground_truth, image_folder=args.image_folder,
                              snapshots=args.snapshots, snapshot_every=args.snapshot_every,
-                             autopilot=args.autopilot, ground_truth_path=args.ground_truth)
+                             autopilot=args.autopilot, ground_truth_path=args.ground_truth,
+                             autopilot_options=autopilot_options(args))
     except OSError as exc:  # the recording folder: found now, not mid-mission
         if args.image_folder is not None:
             log.error("cannot record into %s: %s", args.image_folder, exc)

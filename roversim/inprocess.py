@@ -42,7 +42,8 @@ CHAINS = 3
 def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAINS,
                   fps: float | None = None, stop_when_completed: bool = True,
                   on_frame: Callable[[dict[str, str]], None] | None = None,
-                  on_answer: Callable[[Any], None] | None = None) -> dict:
+                  on_answer: Callable[[Any], None] | None = None,
+                  wire_like: bool = False) -> dict:
     """Run ``autopilot`` (a ``rover_drive.Autopilot``) on ``sim`` (a reset ``RoverSim``) for up
     to ``duration`` simulated seconds; returns the mission report.
 
@@ -50,24 +51,42 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
     simulator's), never the wall clock. ``on_frame(telemetry)`` runs once per frame before its
     chains are answered, ``on_answer(autopilot)`` after each answer. With
     ``stop_when_completed`` the run ends as soon as ``autopilot.completed`` is true.
+
+    ``wire_like`` gives the autopilot exactly the telemetries a mission over the wire gives it
+    (``roversim.client.SimClient`` with the Udacity starter's server): frame 0 on ``chains - 1``
+    chains (the two ``open`` events; the server's connect-time ``data`` only starts the third
+    chain from frame 1 on), and the last frame's telemetries, sent before the simulator
+    closes, still answered by the autopilot (their answers no longer reach the simulator).
     """
     fps = float(sim.fps if fps is None else fps)
     start = (float(sim.dynamics.x), float(sim.dynamics.y))
     tel = sim.telemetry()
     wall0 = time.perf_counter()
+    sent = 0
+    completed = False
     while sim.time < duration - 1e-9:
         if on_frame is not None:
             on_frame(tel)
-        for _ in range(chains):
+        for _ in range(chains - 1 if wire_like and sim.frame == 0 else chains):
             event, payload = autopilot.step(tel, now=sim.frame / fps)
+            sent += 1
             # What Unity receives: the event as JSON text, parsed by its own JSON reader.
             packet = decode_packet(encode_event(event, payload))
             sim.apply(parse_command(packet.name, packet.data, sim.locale))
             if on_answer is not None:
                 on_answer(autopilot)
         if stop_when_completed and getattr(autopilot, "completed", False):
+            completed = True
             break
         tel, _ = sim.step()
+    if wire_like and not completed:
+        if on_frame is not None:
+            on_frame(tel)
+        for _ in range(chains):
+            autopilot.step(tel, now=sim.frame / fps)
+            sent += 1
+            if on_answer is not None:
+                on_answer(autopilot)
     wall = time.perf_counter() - wall0
     info = sim.info()
     summary = autopilot.summary()
@@ -85,6 +104,8 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
         "distance_to_start": round(dist, 2),
         "sim_time": round(sim.time, 2),
         "frames": sim.frame,
+        "telemetries_sent": sent,
+        "distance_driven": info["distance"],
         "time_stuck": round(info["time_stuck"], 2),
         "collisions": info["collisions"],
         "frozen_forever": info["frozen_forever"],

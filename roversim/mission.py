@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import resource
 import signal
@@ -133,8 +134,109 @@ class CompletionHook:
             self.autopilot = autopilot
             sid = next((s for s, a in self.server.autopilots.items() if a is autopilot), None)
             log.info("%s reports its mission complete; ending the mission", autopilot.name)
-            if sid is not None:  # after this answer has gone out
-                self.server.sio.start_background_task(self.server.sio.disconnect, sid)
+            if sid is not None:  # close the Engine.IO session after this answer has gone out
+                sio = self.server.sio
+                to_eio = getattr(sio.manager, "eio_sid_from_sid", None)  # python-socketio 5
+                eio_sid = to_eio(sid, "/") if to_eio is not None else sid
+                sio.start_background_task(sio.eio.disconnect, eio_sid)
+
+
+def run_mission_inprocess(args: argparse.Namespace) -> dict:
+    """``--in-process``: the same mission without sockets, in this process.
+
+    The autopilot gets the very telemetry strings the simulator would send, on the same 3
+    chains (``roversim.inprocess.run_inprocess(wire_like=True)``), and its answers go through
+    the same Socket.IO encoding and Unity-like parsing, so the figures are those of the wire
+    mission (``tests/test_mission.py`` checks it); only the sockets and the second process are
+    left out.
+    """
+    import datetime as _dt
+
+    from rover_drive import autopilot_class, autopilot_options, save_snapshot
+
+    from .client import _recording_writer, _write_recording_extras
+    from .inprocess import run_inprocess
+    from .simulator import RoverSim
+    from .world import World
+
+    output = Path(args.snapshots or DEFAULT_OUTPUT)
+    output.mkdir(parents=True, exist_ok=True)
+    world = (World.from_map_bw(args.world, args.spawn_points, seed=args.seed or 0)
+             if args.world is not None else World.default())
+    sim = RoverSim(world, fps=args.fps)
+    sim.reset(seed=args.seed, yaw=args.yaw)
+    start = (sim.dynamics.x, sim.dynamics.y)
+    autopilot = autopilot_class(args.autopilot).create(
+        world_ground_truth(args.world), name="rover", **autopilot_options(args, fps=args.fps))
+    video = VideoHook(args.video, args.fps) if args.video else None
+    writer = None
+    if args.record is not None:
+        writer = _recording_writer(args.record, sim.separator)
+        _write_recording_extras(Path(args.record), sim)
+    stamp0 = _dt.datetime.now()
+    bar = None
+    if not args.no_progress and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.duration, unit="sim s", desc="mission (in process)",
+                   bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}")
+    last_second = [-1]
+
+    def on_frame(telemetry: dict) -> None:
+        if writer is not None:
+            d = sim.dynamics
+            th, br, st = sim.applied
+            writer.write(sim.image_jpeg(), st, th, br, d.speed, d.x, d.y, d.pitch_unity, d.yaw,
+                         d.roll_unity, stamp0 + _dt.timedelta(seconds=sim.time))
+        second = int(sim.time + 1e-9)
+        if second > last_second[0]:
+            last_second[0] = second
+            progress = {"sim_time": sim.time, "samples_collected": sim.samples_collected}
+            for listener in progress_listeners:
+                try:
+                    listener(progress)
+                except Exception:  # an observer must not stop the mission
+                    log.exception("progress listener failed")
+            if bar is not None:
+                stats = autopilot.stats
+                bar.n = min(sim.time, args.duration)
+                bar.set_postfix_str((f"mapped {stats.mapped:.1f}% fidelity {stats.fidelity:.1f}% "
+                                     f"located {stats.located} " if stats else "")
+                                    + f"collected {sim.samples_collected}", refresh=True)
+
+    def on_answer(pilot: Any) -> None:
+        if video is not None:
+            video(pilot, None, "data" if pilot.telemetry is not None else "")
+
+    started = time.monotonic()
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+    try:
+        result = run_inprocess(autopilot, sim, args.duration, fps=args.fps, on_frame=on_frame,
+                               on_answer=on_answer, wire_like=True)
+    finally:
+        if bar is not None:
+            bar.close()
+        if writer is not None:
+            writer.close()
+        if video is not None:
+            video.close()
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    info = sim.info()
+    sim_report = {
+        "completed": sim.time >= args.duration - 1e-9, "sim_time": round(sim.time, 6),
+        "frames": sim.frame, "telemetries_sent": result["telemetries_sent"],
+        "distance_driven": info["distance"],
+        "distance_from_start": math.hypot(info["x"] - start[0], info["y"] - start[1]),
+        "time_stuck": info["time_stuck"], "collisions": info["collisions"],
+        "samples_collected": info["samples_collected"], "frozen_forever": info["frozen_forever"],
+        "warnings": info["warnings"]}
+    sim.close()
+    snapshot = save_snapshot(autopilot, output)
+    frames = max(sim.frame, 1)
+    cpu = (cpu1.ru_utime + cpu1.ru_stime - cpu0.ru_utime - cpu0.ru_stime) * 1e3 / frames
+    return mission_report(args, autopilot, sim_report, {}, snapshot, time.monotonic() - started,
+                          mission_completed=bool(autopilot.completed),
+                          cpu_ms_per_frame={"in_process": round(cpu, 3)}, in_process=True)
 
 
 def run_mission(args: argparse.Namespace) -> dict:
@@ -142,13 +244,14 @@ def run_mission(args: argparse.Namespace) -> dict:
     import eventlet
     from eventlet.green import subprocess as green_subprocess
 
-    from rover_drive import RoverServer, save_snapshot
+    from rover_drive import RoverServer, autopilot_options, save_snapshot
 
     output = Path(args.snapshots or DEFAULT_OUTPUT)
     output.mkdir(parents=True, exist_ok=True)
     truth = world_ground_truth(args.world)
     server = RoverServer(truth, snapshots=output, snapshot_every=args.snapshot_every,
-                         autopilot=args.autopilot)
+                         autopilot=args.autopilot,
+                         autopilot_options=autopilot_options(args, fps=args.fps))
     video = VideoHook(args.video, args.fps) if args.video else None
     if video is not None:
         server.on_step = video
@@ -247,14 +350,27 @@ def run_mission(args: argparse.Namespace) -> dict:
     autopilot = rovers[-1]
     server.close()
     snapshot = save_snapshot(autopilot, output)
+    mission_completed = completion.autopilot is not None
+    wall = time.monotonic() - started
+    return mission_report(args, autopilot, sim_report, progress, snapshot, wall,
+                          interrupted=interrupted, returncode=returncode,
+                          mission_completed=mission_completed,
+                          cpu_ms_per_frame=_cpu_per_frame(cpu0, cpu1,
+                                                          int(sim_report.get("frames", 0))))
+
+
+def mission_report(args: argparse.Namespace, autopilot: Any, sim_report: dict, progress: dict,
+                   snapshot: Path, wall: float, interrupted: bool = False,
+                   returncode: int | None = 0, mission_completed: bool = False,
+                   cpu_ms_per_frame: dict | None = None, in_process: bool = False) -> dict:
+    """The mission report: the autopilot's scores merged with the simulator's report
+    (``SimClient.report`` keys: sim_time, frames, distance_driven, time_stuck, ...)."""
     summary = autopilot.summary()
     warnings = list(sim_report.get("warnings", []))
     if interrupted:
         warnings.append("mission interrupted before its end")
-    mission_completed = completion.autopilot is not None
     if returncode not in (0, None) and not interrupted and not mission_completed:
         warnings.append(f"simulator stopped early: {sim_report.get('stop_reason', returncode)}")
-    wall = time.monotonic() - started
     sim_time = float(sim_report.get("sim_time", progress.get("sim_time", 0.0)))
     report = {
         "mapped_percent": summary["mapped_percent"],
@@ -283,7 +399,8 @@ def run_mission(args: argparse.Namespace) -> dict:
         "sim_timing_ms_per_frame": sim_report.get("timing_ms_per_frame"),
         # CPU time (user + system) of this process (the server) and of the simulator, ms per
         # frame: unlike the wall time, hardly affected by other load on the machine
-        "cpu_ms_per_frame": _cpu_per_frame(cpu0, cpu1, int(sim_report.get("frames", 0))),
+        "cpu_ms_per_frame": cpu_ms_per_frame,
+        "in_process": in_process,
         "completed": (bool(sim_report.get("completed", False)) or mission_completed)
         and not interrupted,
         "mission_completed": mission_completed,
@@ -323,8 +440,11 @@ def run_mission_from_args(args: argparse.Namespace) -> int:
             return 2
     if not args.verbose:  # the progress bar and the report say it all
         logging.getLogger("rover_drive").setLevel(logging.WARNING)
+    if args.in_process and args.view:
+        log.error("--view needs the server: it cannot be combined with --in-process")
+        return 2
     try:
-        report = run_mission(args)
+        report = run_mission_inprocess(args) if args.in_process else run_mission(args)
     except (OSError, RuntimeError, ValueError) as exc:
         log.error("mission failed: %s", exc)
         return 1

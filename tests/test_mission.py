@@ -121,3 +121,33 @@ def test_mission_reaches_the_udacity_pass_bar(tmp_path):
     assert report["fidelity_percent"] >= 60, report
     assert report["rocks_located"] >= 1, report
     assert report["passes_udacity_bar"]
+
+
+PARITY_KEYS = ("mapped_percent", "fidelity_percent", "rocks_located", "rocks_collected", "frames",
+               "telemetries_sent", "distance_driven", "distance_from_start", "bad_frames",
+               "pickups_sent", "final_mode", "sim_time")
+
+
+def test_in_process_mission_gives_the_wire_missions_figures(tmp_path):
+    """--in-process: the same telemetries, chains and answers as over real sockets."""
+    args = ("--duration", "8", "--seed", "3")
+    (tmp_path / "wire").mkdir()
+    (tmp_path / "local").mkdir()
+    wire, _ = run_mission(tmp_path / "wire", *args)
+    local, _ = run_mission(tmp_path / "local", *args, "--in-process")
+    assert local["in_process"] and not wire["in_process"]
+    assert {k: local[k] for k in PARITY_KEYS} == {k: wire[k] for k in PARITY_KEYS}
+    assert local["time_stuck"] == pytest.approx(wire["time_stuck"])
+    assert wire["telemetries_sent"] == 2 + 3 * 240
+
+
+def test_explorer_mission_ends_when_the_explorer_completes(tmp_path):
+    """With a 20 s time budget the explorer heads home, stops there and reports completion;
+    the wire mission ends at that moment, not at --duration."""
+    report, stderr = run_mission(tmp_path, "--autopilot", "explorer", "--time-budget", "20",
+                                 "--duration", "120", "--seed", "2")
+    assert report["mission_completed"] and report["completed"] and report["returned_home"]
+    assert 20 <= report["completed_at"] < 120
+    assert report["sim_time"] == pytest.approx(report["completed_at"], abs=0.5)
+    assert report["distance_from_start"] <= 3.0
+    assert "mission completed at" in stderr and report["warnings"] == []
