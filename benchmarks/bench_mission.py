@@ -59,7 +59,7 @@ def _init_worker(queue: Any) -> None:
 
 
 def run(run_id: int, world: str, seed: int, duration: float, fps: float,
-        autopilot: str = "report") -> dict:
+        autopilot: str = "report", in_process: bool = False) -> dict:
     """One mission, as ``rover_drive.py --sim`` would run it; returns its report.
 
     Runs in a worker process: progress lines go to the sweep's queue as
@@ -79,6 +79,8 @@ def run(run_id: int, world: str, seed: int, duration: float, fps: float,
         argv = ["--sim", "--no-progress", "--duration", str(duration), "--seed", str(seed),
                 "--fps", str(fps), "--snapshots", tmp, "--report", str(report_path),
                 "--autopilot", autopilot, *world_args(world)]
+        if in_process:
+            argv.append("--in-process")
         sink = io.StringIO()
         with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
             code = rover_drive.main(argv)
@@ -86,7 +88,8 @@ def run(run_id: int, world: str, seed: int, duration: float, fps: float,
             raise RuntimeError(f"mission {world} seed {seed} failed (exit code {code}):\n"
                                + sink.getvalue()[-2000:])
         report = json.loads(report_path.read_text())
-    report["run"] = {"world_name": world, "seed": seed, "exit_code": code}
+    report["run"] = {"world_name": world, "seed": seed, "exit_code": code,
+                     "transport": "in-process" if in_process else "wire"}
     return report
 
 
@@ -97,7 +100,7 @@ def run_line(world: str, seed: int, report: dict) -> str:
             f"collected {report['rocks_collected']}  driven {report['distance_driven']:6.1f} m  "
             f"stuck {report['time_stuck']:5.1f} s  from start "
             f"{report['distance_from_start']:5.1f} m  {report['speedup']:.2f}x real time"
-            + (f"  (CPU ms/frame: server {cpu['server']:.2f}, simulator {cpu['simulator']:.2f})"
+            + (f"  (CPU ms/frame: {', '.join(f'{k} {v:.2f}' for k, v in cpu.items())})"
                if (cpu := report.get("cpu_ms_per_frame")) else "")
             + ("  PASS" if report["passes_udacity_bar"] else "")
             + (f"  COMPLETE at {report['completed_at']:.0f} s"
@@ -106,7 +109,7 @@ def run_line(world: str, seed: int, report: dict) -> str:
 
 
 def sweep(runs: list[tuple[str, int]], duration: float, fps: float, jobs: int,
-          progress: bool = True, autopilot: str = "report") -> tuple[dict[str, list[dict]], float]:
+          progress: bool = True, autopilot: str = "report", in_process: bool = False) -> tuple[dict[str, list[dict]], float]:
     """Run ``runs`` ((world, seed) pairs), ``jobs`` at a time, each in a fresh process.
 
     Returns the reports per world, in the order of ``runs``, and the wall-clock seconds.
@@ -139,7 +142,7 @@ def sweep(runs: list[tuple[str, int]], duration: float, fps: float, jobs: int,
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                                  initargs=(queue,), max_tasks_per_child=1) as pool:
             futures: dict[Future, int] = {
-                pool.submit(run, i, world, seed, duration, fps, autopilot): i for i, (world, seed) in enumerate(runs)}
+                pool.submit(run, i, world, seed, duration, fps, autopilot, in_process): i for i, (world, seed) in enumerate(runs)}
             pending = set(futures)
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -205,6 +208,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "figures do not depend on it, the wall-clock time does")
     parser.add_argument("--autopilot", choices=["report", "explorer"], default="report",
                         help="the autopilot that drives (default: %(default)s, the report's)")
+    parser.add_argument("--transport", choices=["wire", "in-process", "both"], default="wire",
+                        help="wire (default): real sockets, the simulator in its own process, "
+                        "as with Unity; in-process: rover_drive.py --sim --in-process, the same "
+                        "figures without sockets; both: each sweep both ways, their speeds "
+                        "printed and their figures compared")
     parser.add_argument("--no-progress", action="store_true",
                         help="no progress bar (the per-run lines are still printed)")
     parser.add_argument("--out", type=Path, default=None,
@@ -222,28 +230,44 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--jobs must be at least 1")
     runs = [(world, seed) for world in args.worlds for seed in args.seeds]
     jobs = min(args.jobs, len(runs))
-    results, wall = sweep(runs, args.duration, args.fps, jobs, progress=not args.no_progress,
-                          autopilot=args.autopilot)
-    summary = summarise(results)
-    for world, s in summary.items():
-        print(f"{world}: mean/worst mapped {s['mapped_percent']['mean']}/{s['mapped_percent']['worst']} %, "
-              f"fidelity {s['fidelity_percent']['mean']}/{s['fidelity_percent']['worst']} %, "
-              f"located {s['rocks_located']['mean']}/{s['rocks_located']['worst']}, "
-              f"collected {s['rocks_collected']['mean']}/{s['rocks_collected']['worst']}, "
-              f"speed {s['speedup']['mean']}/{s['speedup']['worst']}x real time, "
-              f"passes {s['passes']}/{len(results[world])}, 6/6 collected "
-              f"{s['all_collected']}/{len(results[world])}, home {s['home']}/{len(results[world])}, "
-              f"completed by {s['completed_by']['mean']}/{s['completed_by']['worst']} s (mean/worst)")
-    sim_seconds = sum(r["sim_time"] for reports in results.values() for r in reports)
-    timing = {"jobs": jobs, "runs": len(runs), "wall_time": round(wall, 2),
-              "sim_seconds": round(sim_seconds, 2),
-              "throughput": round(sim_seconds / wall, 2) if wall > 0 else 0.0}
-    print(f"sweep: {len(runs)} missions, {jobs} at a time, {wall:.1f} s wall-clock, "
-          f"{timing['throughput']:.2f} simulated s per wall-clock s")
+    transports = ["wire", "in-process"] if args.transport == "both" else [args.transport]
+    sweeps = {}
+    for transport in transports:
+        results, wall = sweep(runs, args.duration, args.fps, jobs, progress=not args.no_progress,
+                              autopilot=args.autopilot, in_process=transport == "in-process")
+        summary = summarise(results)
+        for world, s in summary.items():
+            print(f"{world} ({transport}): mean/worst mapped {s['mapped_percent']['mean']}/"
+                  f"{s['mapped_percent']['worst']} %, "
+                  f"fidelity {s['fidelity_percent']['mean']}/{s['fidelity_percent']['worst']} %, "
+                  f"located {s['rocks_located']['mean']}/{s['rocks_located']['worst']}, "
+                  f"collected {s['rocks_collected']['mean']}/{s['rocks_collected']['worst']}, "
+                  f"speed {s['speedup']['mean']}/{s['speedup']['worst']}x real time, "
+                  f"passes {s['passes']}/{len(results[world])}, 6/6 collected "
+                  f"{s['all_collected']}/{len(results[world])}, home {s['home']}/{len(results[world])}, "
+                  f"completed by {s['completed_by']['mean']}/{s['completed_by']['worst']} s (mean/worst)")
+        sim_seconds = sum(r["sim_time"] for reports in results.values() for r in reports)
+        timing = {"jobs": jobs, "runs": len(runs), "wall_time": round(wall, 2),
+                  "sim_seconds": round(sim_seconds, 2),
+                  "throughput": round(sim_seconds / wall, 2) if wall > 0 else 0.0}
+        print(f"sweep ({transport}): {len(runs)} missions, {jobs} at a time, {wall:.1f} s "
+              f"wall-clock, {timing['throughput']:.2f} simulated s per wall-clock s")
+        sweeps[transport] = {"summary": summary, "runs": results, "sweep": timing}
+    if len(sweeps) == 2:
+        keys = ("mapped_percent", "fidelity_percent", "rocks_located", "rocks_collected",
+                "frames", "telemetries_sent", "distance_driven")
+        same = all({k: a[k] for k in keys} == {k: b[k] for k in keys}
+                   for world in sweeps["wire"]["runs"]
+                   for a, b in zip(sweeps["wire"]["runs"][world], sweeps["in-process"]["runs"][world]))
+        ratio = sweeps["wire"]["sweep"]["wall_time"] / max(sweeps["in-process"]["sweep"]["wall_time"], 1e-9)
+        print(f"in-process vs wire: {ratio:.2f}x the speed, figures "
+              f"{'identical' if same else 'DIFFERENT'}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"summary": summary, "runs": results, "sweep": timing},
+        args.out.write_text(json.dumps(sweeps if len(sweeps) > 1 else sweeps[transports[0]],
                                        indent=2) + "\n")
+    results = {world: [r for sw in sweeps.values() for r in sw["runs"][world]]
+               for world in next(iter(sweeps.values()))["runs"]}
     failed = [r for reports in results.values() for r in reports if not r.get("completed")]
     return 1 if failed else 0
 
