@@ -34,6 +34,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+import kernels
 from supporting_functions import RoverState, WORLD_SIZE
 
 log = logging.getLogger(__name__)
@@ -143,32 +144,22 @@ class Segmentation(tuple):
     def rock_pixels(self) -> int:
         return int(np.count_nonzero(self[3]))
 
-    @functools.cached_property
-    def _support_codes(self) -> np.ndarray:
-        """Per pixel of ``SUPPORT``: 1 navigable | 2 obstacle | 4 rock (uint8)."""
-        _, nav, obstacles, rock = self
-        code = obstacles << 1
-        code |= nav
-        code |= rock << 2
-        return code.ravel()[_SUPPORT_FLAT]
-
     def world_cells(self, xpos: float, ypos: float, yaw: float
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The unique flat world cells (``y * 200 + x``) of the (navigable, obstacle, rock)
-        pixels at this pose (m, m, degrees): the cells ``rover_coords`` + ``pix_to_world``
-        give for each mask, as a set. The last pose's answer is kept."""
+        """The unique flat world cells (``y * 200 + x``, sorted int64) of the (navigable,
+        obstacle, rock) pixels at this pose (m, m, degrees): the cells ``rover_coords`` +
+        ``pix_to_world`` give for each mask, as a set. The last pose's answer is kept."""
         pose = (xpos, ypos, yaw)
         cached = self.__dict__.get("_cells")
         if cached is not None and cached[0] == pose:
             return cached[1]
-        keys, x0, y0, width = _support_keys(*pose)
-        # One scatter for the three masks: key = 8 * cell within the pose's window + code.
-        seen = np.zeros(8 * width * width, dtype=bool)
-        seen[keys + self._support_codes] = True
-        found = np.flatnonzero(seen)
-        local, code = found >> 3, found & 7
-        cell = (local // width + y0) * WORLD_SIZE + (local % width + x0)
-        result = tuple(_dedupe_sorted(cell[(code & bit) != 0]) for bit in (1, 2, 4))
+        _, nav, obstacles, rock = self
+        cos, sin = _yaw_cos_sin(yaw)
+        result = kernels.support_cells(nav.ravel(), obstacles.ravel(), rock.ravel(),
+                                       _SUPPORT_INDEX, _SUPPORT_X, _SUPPORT_Y, cos, sin,
+                                       float(xpos), float(ypos), float(SCALE), WORLD_SIZE)
+        for a in result:
+            a.setflags(write=False)
         self.__dict__["_cells"] = (pose, result)
         return result
 
@@ -307,7 +298,7 @@ def world_cell_index(xpos: float, ypos: float, yaw: float) -> np.ndarray:
 SUPPORT = (perspect_transform(np.full((IMAGE_HEIGHT, IMAGE_WIDTH, 3), 255, np.uint8)).max(axis=2) > 0) \
     | (perspect_transform(np.full((IMAGE_HEIGHT, IMAGE_WIDTH), 255, np.uint8)) > 0)
 SUPPORT.setflags(write=False)
-_SUPPORT_FLAT = SUPPORT.ravel()
+_SUPPORT_INDEX = np.flatnonzero(SUPPORT)  # their flat indices, row-major
 _SUPPORT_X = GRID_X[SUPPORT]  # rover-frame x, y (px) of the support pixels, row-major
 _SUPPORT_Y = GRID_Y[SUPPORT]
 
@@ -321,24 +312,10 @@ def _polar_of(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return dists, angles
 
 
-@functools.lru_cache(maxsize=4)  # the simulator repeats each pose (several chains)
-def _support_keys(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, int, int, int]:
-    """``pix_to_world`` of the ``SUPPORT`` pixels as keys into a small window of the map.
-
-    Returns (keys, x0, y0, width): the pixel's cell is (x0 + k // 8 % width,
-    y0 + k // 8 // width) for key k; the window is the cells' bounding box, width^2 cells.
-    """
-    x_world, y_world = _support_world_cells(xpos, ypos, yaw)
-    x0, y0 = int(x_world.min()), int(y_world.min())
-    width = max(int(x_world.max()) - x0, int(y_world.max()) - y0) + 1
-    # key = ((y - y0) * width + (x - x0)) * 8, in place
-    keys = y_world
-    keys *= 8 * width
-    x_world <<= 3
-    keys += x_world
-    keys -= 8 * (y0 * width + x0)
-    keys.setflags(write=False)
-    return keys, x0, y0, width
+def _yaw_cos_sin(yaw: float) -> tuple[float, float]:
+    """cos and sin of ``yaw`` degrees exactly as ``rotate_pix`` computes them (NumPy)."""
+    yaw_rad = yaw * np.pi / 180
+    return float(np.cos(yaw_rad)), float(np.sin(yaw_rad))
 
 
 def _support_world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
@@ -347,8 +324,7 @@ def _support_world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarr
     The same floating-point operations on the same operands, in the same order (so the
     same cells), done in place: the x and y world cells (int64) of the support pixels.
     """
-    yaw_rad = yaw * np.pi / 180  # rotate_pix
-    cos, sin = np.cos(yaw_rad), np.sin(yaw_rad)
+    cos, sin = _yaw_cos_sin(yaw)
     cells = []
     for a, b, sign in ((cos, sin, -1), (sin, cos, 1)):
         rot = _SUPPORT_X * a  # x' = x cos - y sin, y' = x sin + y cos
@@ -363,16 +339,6 @@ def _support_world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarr
         np.clip(cell, 0, WORLD_SIZE - 1, out=cell)
         cells.append(cell)
     return cells[0], cells[1]
-
-
-def _dedupe_sorted(cells: np.ndarray) -> np.ndarray:
-    """Drop repeats from a sorted 1-D array."""
-    if cells.size < 2:
-        return cells
-    keep = np.empty(cells.size, dtype=bool)
-    keep[0] = True
-    np.not_equal(cells[1:], cells[:-1], out=keep[1:])
-    return cells[keep]
 
 
 def update_worldmap(worldmap: np.ndarray, nav_xy, obstacle_xy, rock_xy) -> None:
@@ -409,6 +375,10 @@ def update_worldmap_cells(worldmap: np.ndarray, nav: np.ndarray, obstacle: np.nd
 def _update_unique_cells(worldmap: np.ndarray, nav: np.ndarray, obstacle: np.ndarray,
                          rock: np.ndarray) -> None:
     """``update_worldmap_cells`` for lists that hold each cell at most once."""
+    if worldmap.dtype == np.float32 and worldmap.ndim == 3 and worldmap.shape[2] == 3 \
+            and worldmap.flags.c_contiguous:  # the RoverState's map: the compiled kernel
+        kernels.update_unique_cells(worldmap.reshape(-1, 3), nav, obstacle, rock)
+        return
     cells = worldmap.reshape(-1, 3)
     cells[obstacle, 0] += 2
     cells[nav, 0] = 0

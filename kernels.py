@@ -1,0 +1,135 @@
+"""Compiled (numba) kernels for the server's per-telemetry hot spots.
+
+Each kernel replaces a chain of NumPy/OpenCV calls and must give *exactly* their result:
+the same IEEE float64/float32 operations on the same operands in the same order (numba
+without ``fastmath``: no FMA contraction, no reassociation), the same integer truncation
+and clipping. ``tests/test_kernels.py`` checks each kernel against the NumPy formula it
+replaces, on real frames and random inputs.
+
+Compiled once and cached on disk (``cache=True``: ``__pycache__`` beside this file, or,
+when that is not writable, numba's user-wide cache directory; ``NUMBA_CACHE_DIR``
+overrides both). The first import after a change compiles (about a few seconds); later
+imports load the cache.
+
+Frames and units: world map cells are (x, y) in metres, flat index ``y * 200 + x``; the
+world map is (200, 200, 3) float32 (red obstacle evidence, green rock, blue navigable);
+rover-frame pixel coordinates are in top-down pixels (10 px = 1 m).
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+#: Per support pixel, the bits of ``support_cells``' mask code.
+NAV_BIT, OBSTACLE_BIT, ROCK_BIT = 1, 2, 4
+#: Listing 10: obstacle evidence per sighting, and the value of a seen navigable/rock cell.
+OBSTACLE_STEP = np.float32(2.0)
+SEEN = np.float32(255.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def support_cells(nav, obstacles, rock, support_index, support_x, support_y,
+                  cos, sin, xpos, ypos, scale, world_size):
+    """The unique flat world cells (sorted int64) of the (navigable, obstacle, rock) pixels.
+
+    ``nav``, ``obstacles``, ``rock``: flat (160 * 320) uint8 0/1 masks of the top-down view.
+    ``support_index``: flat indices of the pixels where a mask can be nonzero;
+    ``support_x``/``support_y``: their rover-frame coordinates (px, float64).
+    ``cos``, ``sin``: of the yaw (computed by the caller as ``pix_to_world`` does);
+    ``xpos``, ``ypos``: rover position (m); ``scale``: px per m; ``world_size``: cells.
+
+    Per pixel exactly ``pix_to_world``: x' = x*cos - y*sin, y' = x*sin + y*cos (each
+    product rounded, then the sum), / scale + pos, truncation toward zero (``np.int_``),
+    clip to [0, world_size - 1]. Only pixels in at least one mask are mapped.
+    """
+    n = support_index.size
+    cell_x = np.empty(n, np.int64)
+    cell_y = np.empty(n, np.int64)
+    codes = np.empty(n, np.uint8)
+    m = 0
+    x0 = world_size
+    y0 = world_size
+    x1 = -1
+    y1 = -1
+    top = world_size - 1
+    for i in range(n):
+        p = support_index[i]
+        code = (NAV_BIT * (nav[p] != 0) | OBSTACLE_BIT * (obstacles[p] != 0)
+                | ROCK_BIT * (rock[p] != 0))
+        if code == 0:
+            continue
+        x = support_x[i]
+        y = support_y[i]
+        xr = x * cos - y * sin
+        yr = x * sin + y * cos
+        cx = np.int64(xr / scale + xpos)
+        cy = np.int64(yr / scale + ypos)
+        cx = min(max(cx, 0), top)
+        cy = min(max(cy, 0), top)
+        cell_x[m] = cx
+        cell_y[m] = cy
+        codes[m] = code
+        m += 1
+        x0 = min(x0, cx)
+        x1 = max(x1, cx)
+        y0 = min(y0, cy)
+        y1 = max(y1, cy)
+    if m == 0:
+        empty = np.empty(0, np.int64)
+        return empty, empty.copy(), empty.copy()
+    # Scatter the codes into the cells' bounding box, then read it row-major (sorted cells).
+    w = x1 - x0 + 1
+    h = y1 - y0 + 1
+    window = np.zeros(w * h, np.uint8)
+    for i in range(m):
+        window[(cell_y[i] - y0) * w + (cell_x[i] - x0)] |= codes[i]
+    counts = np.zeros(3, np.int64)
+    for k in range(w * h):
+        c = window[k]
+        counts[0] += (c & NAV_BIT) != 0
+        counts[1] += (c & OBSTACLE_BIT) != 0
+        counts[2] += (c & ROCK_BIT) != 0
+    out_nav = np.empty(counts[0], np.int64)
+    out_obs = np.empty(counts[1], np.int64)
+    out_rock = np.empty(counts[2], np.int64)
+    a = 0
+    b = 0
+    r = 0
+    for k in range(w * h):
+        c = window[k]
+        if c == 0:
+            continue
+        cell = (k // w + y0) * world_size + (k % w + x0)
+        if c & NAV_BIT:
+            out_nav[a] = cell
+            a += 1
+        if c & OBSTACLE_BIT:
+            out_obs[b] = cell
+            b += 1
+        if c & ROCK_BIT:
+            out_rock[r] = cell
+            r += 1
+    return out_nav, out_obs, out_rock
+
+
+@numba.njit(cache=True, nogil=True)
+def update_unique_cells(cells, nav, obstacle, rock):
+    """Report Listing 10 on a (N, 3) float32 view of the world map, in place.
+
+    Each cell list holds a cell at most once. Per cell, in Listing 10's order: obstacle
+    evidence +2 (float32), red reset where navigable, green 255 where rock, blue reset
+    where obstacle, blue 255 where navigable (navigable wins). Equal to NumPy's
+    ``cells[obstacle, 0] += 2; cells[nav, 0] = 0; cells[rock, 1] = 255;
+    cells[obstacle, 2] = 0; cells[nav, 2] = 255`` (the five steps touch each cell
+    independently).
+    """
+    for c in obstacle:
+        cells[c, 0] += OBSTACLE_STEP
+    for c in nav:
+        cells[c, 0] = 0
+    for c in rock:
+        cells[c, 1] = SEEN
+    for c in obstacle:
+        cells[c, 2] = 0
+    for c in nav:
+        cells[c, 2] = SEEN
