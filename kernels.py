@@ -133,3 +133,107 @@ def update_unique_cells(cells, nav, obstacle, rock):
         cells[c, 2] = 0
     for c in nav:
         cells[c, 2] = SEEN
+
+
+@numba.njit(cache=True, nogil=True)
+def map_scores(worldmap, ground_truth, samples_x, samples_y, located_within):
+    """The counts and located flags of ``supporting_functions.map_statistics``.
+
+    ``worldmap``: (200, 200, 3) float32; ``ground_truth``: (200, 200, >=2) uint8 (green =
+    navigable); ``samples_x``/``samples_y``: float64 sample positions (m);
+    ``located_within``: squared distance (m^2) under which a rock cell locates a sample.
+    Returns (good, total, truth_count, located): navigable cells (blue > 0) that are
+    navigable in the truth, navigable cells, truth navigable cells, and per sample whether
+    some rock cell (green > 0) at (x, y) has (sx - x)^2 + (sy - y)^2 < located_within --
+    NumPy's ``min(d2) < 9.0``: false when a coordinate is NaN (the minimum is NaN then).
+    """
+    rows, cols = worldmap.shape[0], worldmap.shape[1]
+    good = 0
+    total = 0
+    truth_count = 0
+    rock_x = np.empty(rows * cols, np.float64)
+    rock_y = np.empty(rows * cols, np.float64)
+    rocks = 0
+    for y in range(rows):
+        for x in range(cols):
+            nav = np.int64(worldmap[y, x, 2] > 0)
+            truth = np.int64(ground_truth[y, x, 1] > 0)
+            total += nav
+            truth_count += truth
+            good += nav & truth
+            if worldmap[y, x, 1] > 0:
+                rock_x[rocks] = x
+                rock_y[rocks] = y
+                rocks += 1
+    n = samples_x.size
+    located = np.zeros(n, np.bool_)
+    for s in range(n):
+        sx = samples_x[s]
+        sy = samples_y[s]
+        if np.isnan(sx) or np.isnan(sy):
+            continue
+        for k in range(rocks):
+            dx = sx - rock_x[k]
+            dy = sy - rock_y[k]
+            if dx * dx + dy * dy < located_within:
+                located[s] = True
+                break
+    return good, total, truth_count, located
+
+
+@numba.njit(cache=True, nogil=True)
+def split_channels(worldmap, red, blue):
+    """Copy the obstacle (0) and navigable (2) channels of the (H, W, 3) float32 world map
+    into the contiguous (H, W) ``red`` and ``blue``; return their nonzero counts."""
+    red_count = 0
+    blue_count = 0
+    for y in range(worldmap.shape[0]):
+        for x in range(worldmap.shape[1]):
+            r = worldmap[y, x, 0]
+            b = worldmap[y, x, 2]
+            red[y, x] = r
+            blue[y, x] = b
+            red_count += r != 0
+            blue_count += b != 0
+    return red_count, blue_count
+
+
+@numba.njit(cache=True, nogil=True)
+def scale_channel(channel, scale, out):
+    """``out = channel * scale`` as NumPy's ``channel *= scale`` computes it for a float32
+    array and a float64 scalar: each value widened to float64, multiplied, rounded to
+    float32. ``channel`` and ``out`` (any shape, C-contiguous) may be the same array."""
+    src = channel.ravel()
+    dst = out.ravel()
+    for i in range(src.size):
+        dst[i] = np.float32(np.float64(src[i]) * scale)
+
+
+@numba.njit(cache=True, nogil=True)
+def plot_map(red, blue, ground_truth, blend, view):
+    """The map inset's pixels before the sample marks and text, north up, into ``view``.
+
+    ``red``/``blue``: (H, W) float32 obstacle / navigable channels, already normalised
+    (``scale_channel``). Per cell as ``map_view`` does it with NumPy: obstacle := 0 where
+    navigable >= obstacle, each clipped to [0, 255] and truncated to uint8 (the plot map's
+    red and blue; green 0). ``blend[p, g]``: OpenCV's ``addWeighted(p, 1.0, g, 0.5, 0)``
+    for every pair of bytes, applied per channel with the ground truth (H, W, 3) uint8.
+    ``view`` (H, W, 3) uint8 gets row H - 1 - y for map row y (``cv2.flip(view, 0)``).
+    Values must be finite (no NaN: the caller checks the channel sums).
+    """
+    rows, cols = red.shape[0], red.shape[1]
+    zero = np.float32(0)
+    top = np.float32(255)
+    for y in range(rows):
+        out = rows - 1 - y
+        for x in range(cols):
+            o = red[y, x]
+            b = blue[y, x]
+            o = zero if b >= o else o
+            o = zero if o < zero else o
+            o = top if o > top else o
+            b = zero if b < zero else b
+            b = top if b > top else b
+            view[out, x, 0] = blend[np.uint8(o), ground_truth[y, x, 0]]
+            view[out, x, 1] = blend[0, ground_truth[y, x, 1]]
+            view[out, x, 2] = blend[np.uint8(b), ground_truth[y, x, 2]]

@@ -34,6 +34,8 @@ from typing import Iterator, Sequence
 import cv2
 import numpy as np
 
+import kernels
+
 WORLD_SIZE = 200  # world map side, cells of 1 m
 IMAGE_SHAPE = (160, 320, 3)  # camera frame rows, columns, RGB
 REPO_DIR = Path(__file__).resolve().parent
@@ -422,8 +424,37 @@ def map_statistics(worldmap: np.ndarray, ground_truth: np.ndarray,
     A sample counts as located when any rock cell (green > 0) lies within
     3 m of its position (the positions the first telemetry reported).
     """
+    if _is_world_map(worldmap) and _is_ground_truth_for(ground_truth, worldmap):
+        return _map_statistics_compiled(worldmap, ground_truth, samples_pos)
     return _map_statistics(_channel(worldmap, 2), _channel(worldmap, 1), _channel(ground_truth, 1),
                            samples_pos)
+
+
+#: A rock cell closer than this to a sample (squared distance, m^2) locates it.
+LOCATED_WITHIN_M2 = 9.0
+
+
+def _is_world_map(a: np.ndarray) -> bool:
+    """A (H, W, 3) float32 array, like ``RoverState.worldmap``: what the kernels take."""
+    return isinstance(a, np.ndarray) and a.dtype == np.float32 and a.ndim == 3 and a.shape[2] == 3
+
+
+def _is_ground_truth_for(truth: np.ndarray, worldmap: np.ndarray) -> bool:
+    """A (H, W, 3) uint8 array of the world map's size, like ``load_ground_truth``'s."""
+    return isinstance(truth, np.ndarray) and truth.dtype == np.uint8 and truth.ndim == 3 \
+        and truth.shape == worldmap.shape
+
+
+def _map_statistics_compiled(worldmap: np.ndarray, truth: np.ndarray, samples_pos) -> MapStats:
+    """``_map_statistics`` in one compiled pass over the maps (``kernels.map_scores``)."""
+    samples = list(zip(*samples_pos)) if samples_pos is not None else []
+    sx, sy = (np.array([p[i] for p in samples], dtype=float) for i in (0, 1))
+    good, total, truth_count, found = kernels.map_scores(worldmap, truth, sx, sy,
+                                                         LOCATED_WITHIN_M2)
+    mapped = round(100.0 * int(good) / max(int(truth_count), 1), 1)
+    fidelity = round(100.0 * int(good) / int(total), 1) if total else 0.0
+    located = tuple(bool(v) for v in found) if samples_pos is not None else ()
+    return MapStats(mapped, fidelity, sum(located), located)
 
 
 def _map_statistics(nav_raw: np.ndarray, rock_raw: np.ndarray, truth_raw: np.ndarray,
@@ -530,24 +561,87 @@ def map_view(Rover: RoverState, stats: MapStats | None = None) -> np.ndarray:
     worldmap = Rover.worldmap
     if stats is None:
         stats = map_statistics(worldmap, Rover.ground_truth, Rover.samples_pos)
-    navigable, blue = _scaled_navigable(_channel(worldmap, 2))
-    obstacle = _channel(worldmap, 0)
-    _scale_mean_to_255(obstacle)
-    np.putmask(obstacle, navigable >= obstacle, 0)  # obstacle[navigable >= obstacle] = 0
-    red = np.clip(obstacle, 0, 255, out=obstacle).astype(np.uint8)
-    plotmap = cv2.merge((red, np.zeros_like(red), blue))
-    view = cv2.addWeighted(plotmap, 1.0, Rover.ground_truth, 0.5, 0)
+    view = _plot_map_compiled(worldmap, Rover.ground_truth) \
+        if _is_world_map(worldmap) and _is_ground_truth_for(Rover.ground_truth, worldmap) else None
+    if view is None:  # any other map, or non-finite values: NumPy and OpenCV
+        navigable, blue = _scaled_navigable(_channel(worldmap, 2))
+        obstacle = _channel(worldmap, 0)
+        _scale_mean_to_255(obstacle)
+        np.putmask(obstacle, navigable >= obstacle, 0)  # obstacle[navigable >= obstacle] = 0
+        red = np.clip(obstacle, 0, 255, out=obstacle).astype(np.uint8)
+        plotmap = cv2.merge((red, np.zeros_like(red), blue))
+        view = cv2.flip(cv2.addWeighted(plotmap, 1.0, Rover.ground_truth, 0.5, 0), 0)
     if Rover.samples_pos is not None:
+        rows = view.shape[0]
         for (sx, sy), found in zip(zip(*Rover.samples_pos), stats.located_mask):
-            if found:
+            if found:  # view[max(y - 2, 0):y + 2, max(x - 2, 0):x + 2] = 255 before the flip
                 x, y = int(sx), int(sy)
-                view[max(y - 2, 0):y + 2, max(x - 2, 0):x + 2] = 255
-    view = cv2.flip(view, 0)  # north up
+                start, stop, _ = slice(max(y - 2, 0), y + 2).indices(rows)
+                if stop > start:
+                    view[rows - stop:rows - start, max(x - 2, 0):x + 2] = 255
     lines = (f"Time: {Rover.total_time or 0.0:.1f} s", f"Mapped: {stats.mapped}%",
              f"Fidelity: {stats.fidelity}%", "Rocks",
              f"  Located: {stats.located}", f"  Collected: {Rover.samples_collected}")
     for i, text in enumerate(lines):
         _put_text(view, i, text, (0, 10 + 15 * i))
+    return view
+
+
+def _addweighted_table() -> np.ndarray:
+    """(256, 256) uint8: ``cv2.addWeighted(p, 1.0, g, 0.5, 0)`` at [p, g], by OpenCV itself."""
+    p, g = np.meshgrid(np.arange(256, dtype=np.uint8), np.arange(256, dtype=np.uint8),
+                       indexing="ij")
+    table = cv2.addWeighted(np.ascontiguousarray(p), 1.0, np.ascontiguousarray(g), 0.5, 0)
+    table.setflags(write=False)
+    return table
+
+
+#: The map inset's blend of the plot map (weight 1) with the ground truth (weight 0.5).
+MAP_BLEND = _addweighted_table()
+
+# The last navigable channel map_view() normalised, with its results: (channel, scaled
+# channel or None when it failed). A repeated telemetry leaves that channel unchanged (only
+# obstacle evidence grows): equal values, equal sum, equal result.
+_last_navigable_scaled: tuple[np.ndarray, np.ndarray | None] | None = None
+
+
+def _normalised(channel: np.ndarray, count: int, out: np.ndarray) -> np.ndarray | None:
+    """``_scale_mean_to_255`` of a contiguous float32 channel with ``count`` nonzero values,
+    into ``out`` (may be ``channel``): the float64 sum is NumPy's (pairwise summation), the
+    factor the same expression, the product ``kernels.scale_channel``. None when the sum is
+    not finite or is zero with nonzero values (NumPy's inf/NaN arithmetic decides then)."""
+    if not count:
+        if out is not channel:
+            out[...] = channel
+        return out
+    total = channel.sum(dtype=np.float64)
+    if not (np.isfinite(total) and total != 0):
+        return None
+    kernels.scale_channel(channel, float(255.0 * count / total), out)
+    return out
+
+
+def _plot_map_compiled(worldmap: np.ndarray, truth: np.ndarray) -> np.ndarray | None:
+    """The NumPy/OpenCV part of ``map_view`` (normalisation, mask, clip, blend, flip) with
+    the compiled kernels, or None when a channel holds NaN or infinite values (or sums to
+    zero with nonzero cells): the NumPy path decides then."""
+    global _last_navigable_scaled
+    rows, cols = worldmap.shape[:2]
+    red = np.empty((rows, cols), np.float32)
+    blue = np.empty((rows, cols), np.float32)
+    red_count, blue_count = kernels.split_channels(worldmap, red, blue)
+    last = _last_navigable_scaled
+    if last is not None and last[0].shape == blue.shape and (
+            cv2.norm(last[0], blue, cv2.NORM_INF) == 0):
+        navigable = last[1]
+    else:
+        navigable = _normalised(blue, blue_count, np.empty_like(blue))
+        _last_navigable_scaled = (blue, navigable)
+    obstacle = _normalised(red, red_count, red)
+    if navigable is None or obstacle is None:
+        return None
+    view = np.empty((rows, cols, 3), np.uint8)
+    kernels.plot_map(obstacle, navigable, truth, MAP_BLEND, view)
     return view
 
 

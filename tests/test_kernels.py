@@ -1,6 +1,7 @@
 """Each compiled kernel (kernels.py) equals the NumPy formula it replaces, bit for bit."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -81,3 +82,113 @@ def test_update_unique_cells_equals_listing_10():
             kernels.update_unique_cells(worldmap.reshape(-1, 3), *lists)
             numpy_update(expected, *lists)
             np.testing.assert_array_equal(worldmap, expected)
+
+
+# --------------------------------------------------------------------------- #
+# Scoring and the map inset
+# --------------------------------------------------------------------------- #
+import supporting_functions as sf  # noqa: E402
+from test_supporting_functions import (random_rover, reference_map_statistics,  # noqa: E402
+                                       reference_map_view)
+
+
+def numpy_scores(worldmap, truth, samples_pos):
+    """map_statistics' plain NumPy path (``_map_statistics``)."""
+    stats = sf._map_statistics(np.ascontiguousarray(worldmap[:, :, 2]),
+                               np.ascontiguousarray(worldmap[:, :, 1]),
+                               np.ascontiguousarray(truth[:, :, 1]), samples_pos)
+    return stats.mapped, stats.fidelity, stats.located, stats.located_mask
+
+
+def test_map_scores_equal_numpy_on_random_maps_and_edge_samples():
+    rng = np.random.default_rng(31)
+    for trial in range(30):
+        rover = random_rover(rng)
+        wm = rover.worldmap
+        if trial % 3 == 0:
+            wm[..., 1] = 0  # no rock cell
+        rock_y, rock_x = np.nonzero(wm[..., 1] > 0)
+        sx, sy = list(rng.uniform(-5, 205, 4)), list(rng.uniform(-5, 205, 4))
+        if rock_x.size:  # exactly 3 m away (not located) and just inside
+            sx += [rock_x[0] + 3.0, rock_x[0] + 2.999999, float("nan"), float(rock_x[0])]
+            sy += [float(rock_y[0]), float(rock_y[0]), float(rock_y[0]), float("inf")]
+        for samples in ((sx, sy), None, ([], [])):
+            got = sf.map_statistics(wm, rover.ground_truth, samples)
+            assert (got.mapped, got.fidelity, got.located, got.located_mask) == \
+                numpy_scores(wm, rover.ground_truth, samples)
+            if samples is not None and not any(map(np.isnan, sx)):
+                assert (got.mapped, got.fidelity, got.located, got.located_mask) == \
+                    reference_map_statistics(wm, rover.ground_truth, samples)
+
+
+def test_map_scores_of_an_empty_map():
+    wm = np.zeros((200, 200, 3), np.float32)
+    truth = np.zeros((200, 200, 3), np.uint8)
+    got = sf.map_statistics(wm, truth, ([50.0], [50.0]))
+    assert (got.mapped, got.fidelity, got.located, got.located_mask) == (0.0, 0.0, 0, (False,))
+
+
+def test_blend_table_is_opencv_addweighted():
+    p = np.repeat(np.arange(256, dtype=np.uint8), 256).reshape(256, 256)
+    g = np.ascontiguousarray(p.T)
+    for a, b in ((p, g), (np.dstack([p, p, g]), np.dstack([g, p, g]))):
+        expected = cv2.addWeighted(a, 1.0, b, 0.5, 0)
+        np.testing.assert_array_equal(sf.MAP_BLEND[a, b], expected)
+
+
+def test_scale_channel_equals_numpy_in_place_multiply():
+    rng = np.random.default_rng(32)
+    for _ in range(20):
+        channel = (rng.integers(0, 5000, (200, 200)) * rng.choice([2, 0.5, 1e-3])).astype(np.float32)
+        count = np.count_nonzero(channel)
+        scale = 255.0 * count / channel.sum(dtype=np.float64)
+        expected = channel.copy()
+        expected *= scale
+        out = np.empty_like(channel)
+        kernels.scale_channel(channel, float(scale), out)
+        np.testing.assert_array_equal(out, expected)
+        kernels.scale_channel(channel, float(scale), channel)  # in place
+        np.testing.assert_array_equal(channel, expected)
+
+
+def numpy_map_view(rover, stats):
+    """map_view's NumPy/OpenCV path (the compiled one switched off)."""
+    saved = sf._plot_map_compiled
+    sf._plot_map_compiled = lambda worldmap, truth: None
+    try:
+        return sf.map_view(rover, stats)
+    finally:
+        sf._plot_map_compiled = saved
+
+
+def test_map_view_equals_numpy_and_the_first_implementation():
+    rng = np.random.default_rng(33)
+    for trial in range(16):
+        rover = random_rover(rng)
+        if trial % 4 == 1:
+            rover.worldmap[..., 0] = 0  # no obstacle evidence
+        if trial % 4 == 2:
+            rover.worldmap[..., 2] = 0  # nothing navigable
+        if trial % 4 == 3:  # samples at the map's edges (marks clipped) and beyond
+            rover.samples_pos = ([0.5, 199.5, 1.0, -3.0, 250.0], [199.9, 0.2, -1.5, 100.0, 1.0])
+            rover.worldmap[::7, ::7, 1] = 255
+        rover.ground_truth[..., 0] = rng.integers(0, 256, (200, 200))  # any truth colours
+        for _ in range(3):  # repeated views: only the obstacle channel changes
+            stats = sf.map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
+            got = sf.map_view(rover, stats)
+            np.testing.assert_array_equal(got, numpy_map_view(rover, stats))
+            np.testing.assert_array_equal(got, reference_map_view(rover, stats))
+            rover.worldmap[rng.random((200, 200)) < 0.01, 0] += 2
+        rover.worldmap[rng.random((200, 200)) < 0.01, 2] = 255  # a changed navigable channel
+        stats = sf.map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
+        np.testing.assert_array_equal(sf.map_view(rover, stats), reference_map_view(rover, stats))
+
+
+def test_map_view_with_non_finite_values_takes_the_numpy_path():
+    rng = np.random.default_rng(34)
+    rover = random_rover(rng)
+    rover.worldmap[3, 4, 0] = np.inf
+    assert sf._plot_map_compiled(rover.worldmap, rover.ground_truth) is None
+    stats = sf.map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
+    with np.errstate(all="ignore"):
+        np.testing.assert_array_equal(sf.map_view(rover, stats), numpy_map_view(rover, stats))
