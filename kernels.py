@@ -27,62 +27,69 @@ OBSTACLE_STEP = np.float32(2.0)
 SEEN = np.float32(255.0)
 
 
+#: ``support_cells`` needs |position| below this (m): then ``x / scale + pos`` stays far
+#: inside int64 and truncate-then-clip equals clip-then-truncate (the caller checks).
+MAX_POSITION = 1e9
+
+
 @numba.njit(cache=True, nogil=True)
 def support_cells(nav, obstacles, rock, support_index, support_x, support_y,
                   cos, sin, xpos, ypos, scale, world_size):
     """The unique flat world cells (sorted int64) of the (navigable, obstacle, rock) pixels.
 
-    ``nav``, ``obstacles``, ``rock``: flat (160 * 320) uint8 0/1 masks of the top-down view.
-    ``support_index``: flat indices of the pixels where a mask can be nonzero;
-    ``support_x``/``support_y``: their rover-frame coordinates (px, float64).
-    ``cos``, ``sin``: of the yaw (computed by the caller as ``pix_to_world`` does);
-    ``xpos``, ``ypos``: rover position (m); ``scale``: px per m; ``world_size``: cells.
+    ``nav``, ``obstacles``, ``rock``: flat (160 * 320) uint8 masks of the top-down view
+    (nonzero = in the mask). ``support_index``: flat indices of the pixels where a mask
+    can be nonzero; ``support_x``/``support_y``: their rover-frame coordinates (px,
+    float64). ``cos``, ``sin``: of the yaw (computed by the caller as ``pix_to_world``
+    does); ``xpos``, ``ypos``: rover position (m, finite, |.| < ``MAX_POSITION``);
+    ``scale``: px per m; ``world_size``: cells per side.
 
     Per pixel exactly ``pix_to_world``: x' = x*cos - y*sin, y' = x*sin + y*cos (each
-    product rounded, then the sum), / scale + pos, truncation toward zero (``np.int_``),
-    clip to [0, world_size - 1]. Only pixels in at least one mask are mapped.
+    product rounded, then the sum), / scale + pos, then NumPy's truncation toward zero
+    (``np.int_``) and clip to [0, world_size - 1] -- computed as clip to [0, world_size - 1]
+    in float64 then truncation, which is the same for finite values that fit an int64.
+    Every support pixel is mapped (a branch-free, vectorised loop); the pixels' mask bits
+    are then OR-ed into a window over the cells' bounding box, read row-major.
     """
     n = support_index.size
-    cell_x = np.empty(n, np.int64)
-    cell_y = np.empty(n, np.int64)
-    codes = np.empty(n, np.uint8)
-    m = 0
-    x0 = world_size
-    y0 = world_size
-    x1 = -1
-    y1 = -1
-    top = world_size - 1
+    cell_x = np.empty(n, np.int32)
+    cell_y = np.empty(n, np.int32)
+    top = np.float64(world_size - 1)
+    for i in range(n):
+        x = support_x[i]
+        y = support_y[i]
+        xw = (x * cos - y * sin) / scale + xpos
+        yw = (x * sin + y * cos) / scale + ypos
+        xw = 0.0 if xw < 0.0 else xw
+        xw = top if xw > top else xw
+        yw = 0.0 if yw < 0.0 else yw
+        yw = top if yw > top else yw
+        cell_x[i] = np.int32(xw)
+        cell_y[i] = np.int32(yw)
+    x0 = cell_x.min()
+    x1 = cell_x.max()
+    y0 = cell_y.min()
+    y1 = cell_y.max()
+    w = x1 - x0 + 1
+    h = y1 - y0 + 1
+    window = np.zeros(w * h, np.uint8)
+    # Neighbouring pixels mostly share a cell (10 x 10 px per cell): OR their bits in a
+    # register and write once per run, instead of a read-modify-write per pixel.
+    run_key = -1
+    run_code = 0
     for i in range(n):
         p = support_index[i]
         code = (NAV_BIT * (nav[p] != 0) | OBSTACLE_BIT * (obstacles[p] != 0)
                 | ROCK_BIT * (rock[p] != 0))
-        if code == 0:
-            continue
-        x = support_x[i]
-        y = support_y[i]
-        xr = x * cos - y * sin
-        yr = x * sin + y * cos
-        cx = np.int64(xr / scale + xpos)
-        cy = np.int64(yr / scale + ypos)
-        cx = min(max(cx, 0), top)
-        cy = min(max(cy, 0), top)
-        cell_x[m] = cx
-        cell_y[m] = cy
-        codes[m] = code
-        m += 1
-        x0 = min(x0, cx)
-        x1 = max(x1, cx)
-        y0 = min(y0, cy)
-        y1 = max(y1, cy)
-    if m == 0:
-        empty = np.empty(0, np.int64)
-        return empty, empty.copy(), empty.copy()
-    # Scatter the codes into the cells' bounding box, then read it row-major (sorted cells).
-    w = x1 - x0 + 1
-    h = y1 - y0 + 1
-    window = np.zeros(w * h, np.uint8)
-    for i in range(m):
-        window[(cell_y[i] - y0) * w + (cell_x[i] - x0)] |= codes[i]
+        key = (cell_y[i] - y0) * w + (cell_x[i] - x0)
+        if key != run_key:
+            if run_key >= 0:
+                window[run_key] |= run_code
+            run_key = key
+            run_code = code
+        else:
+            run_code |= code
+    window[run_key] |= run_code
     counts = np.zeros(3, np.int64)
     for k in range(w * h):
         c = window[k]
@@ -99,7 +106,7 @@ def support_cells(nav, obstacles, rock, support_index, support_x, support_y,
         c = window[k]
         if c == 0:
             continue
-        cell = (k // w + y0) * world_size + (k % w + x0)
+        cell = np.int64(k // w + y0) * world_size + (k % w + x0)
         if c & NAV_BIT:
             out_nav[a] = cell
             a += 1

@@ -154,6 +154,10 @@ class Segmentation(tuple):
         if cached is not None and cached[0] == pose:
             return cached[1]
         _, nav, obstacles, rock = self
+        if not (abs(xpos) < kernels.MAX_POSITION and abs(ypos) < kernels.MAX_POSITION):
+            result = tuple(_unique_world_cells(m, pose) for m in (nav, obstacles, rock))
+            self.__dict__["_cells"] = (pose, result)
+            return result
         cos, sin = _yaw_cos_sin(yaw)
         result = kernels.support_cells(nav.ravel(), obstacles.ravel(), rock.ravel(),
                                        _SUPPORT_INDEX, _SUPPORT_X, _SUPPORT_Y, cos, sin,
@@ -310,6 +314,13 @@ def _polar_of(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dists.setflags(write=False)
     angles.setflags(write=False)
     return dists, angles
+
+
+def _unique_world_cells(mask: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
+    """Sorted unique flat cells of ``rover_coords`` + ``pix_to_world`` of a mask (the plain
+    formulas: for poses outside ``support_cells``' range, e.g. not finite)."""
+    x, y = pix_to_world(*rover_coords(mask), *pose, WORLD_SIZE, SCALE)
+    return np.unique(y * WORLD_SIZE + x)
 
 
 def _yaw_cos_sin(yaw: float) -> tuple[float, float]:

@@ -192,3 +192,10 @@ def test_map_view_with_non_finite_values_takes_the_numpy_path():
     stats = sf.map_statistics(rover.worldmap, rover.ground_truth, rover.samples_pos)
     with np.errstate(all="ignore"):
         np.testing.assert_array_equal(sf.map_view(rover, stats), numpy_map_view(rover, stats))
+
+
+def test_segmentation_world_cells_far_outside_the_map_use_the_plain_formulas():
+    seg = segment(sample_images()[-1])
+    for pose in [(1e12, -1e12, 90.0), (5e9, 50.0, 10.0), (50.0, -2e9, 300.0)]:
+        for got, mask in zip(seg.world_cells(*pose), seg[1:]):
+            np.testing.assert_array_equal(got, numpy_unique_cells(mask, pose))
