@@ -244,3 +244,109 @@ def plot_map(red, blue, ground_truth, blend, view):
             view[out, x, 0] = blend[np.uint8(o), ground_truth[y, x, 0]]
             view[out, x, 1] = blend[0, ground_truth[y, x, 1]]
             view[out, x, 2] = blend[np.uint8(b), ground_truth[y, x, 2]]
+
+
+# OpenCV's 8-bit RGB -> HSV (H 0..180): integer arithmetic with 12 fractional bits and
+# two division tables (cvRound = round half to even, as Python's round).
+HSV_SHIFT = 12
+HSV_SDIV = np.array([0] + [round((255 << HSV_SHIFT) / i) for i in range(1, 256)], np.int64)
+HSV_HDIV = np.array([0] + [round((180 << HSV_SHIFT) / (6.0 * i)) for i in range(1, 256)],
+                    np.int64)
+HSV_HUE_RANGE = 180
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def hue_of(r, g, b, v, diff, hdiv):
+    """H (0..180) of one RGB pixel (int64 channels, their max ``v`` and max - min ``diff``)
+    exactly as ``cv2.cvtColor(..., COLOR_RGB2HSV)`` gives it for uint8."""
+    if v == r:
+        h = g - b
+    elif v == g:
+        h = b - r + 2 * diff
+    else:
+        h = r - g + 4 * diff
+    h = (h * hdiv[diff] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT
+    if h < 0:
+        h += HSV_HUE_RANGE
+    return h
+
+
+#: A pixel whose S can reach 100 has 255 * (max - min) >= 99 * max (from the S formula:
+#: S >= 100 needs diff * sdiv[V] >= 407552 with sdiv[V] <= 1044480 / V + 0.5, so
+#: 255 * diff / V >= 99.47): ``segment_warped`` tests the exact HSV only for those.
+ROCK_CANDIDATE_S = 99
+
+
+@numba.njit(cache=True, nogil=True)
+def segment_warped(warped_rgba, nav_thresh, obstacle_thresh, hsv_lower, hsv_upper,
+                   sdiv, hdiv, warped, nav, obstacles, rock, vision):
+    """``segment()`` after the warp: two passes over the warped RGBA image.
+
+    ``warped_rgba`` (H, W, 4) uint8, C-contiguous: the warped frame and, as alpha, the
+    warp of NOT (frame > ``nav_thresh``) (0/1). Writes ``warped`` (H, W, 3) (the RGB
+    part); ``nav`` = every channel > ``nav_thresh``; ``rock`` = OpenCV's 8-bit HSV
+    (V = max, S = (diff * sdiv[V] + 2^11) >> 12, H likewise with ``hdiv``) within
+    [``hsv_lower``, ``hsv_upper``] (inclusive, as ``cv2.inRange``); ``obstacles`` = alpha
+    AND NOT (every channel > ``obstacle_thresh`` OR rock) -- all (H, W) uint8 0/1,
+    C-contiguous -- and ``vision`` (H, W, 3) = 255 * (obstacles, rock, nav).
+
+    The first pass (vectorised: no table look-ups) does everything for a pixel that is
+    not rock and flags the pixels whose HSV could be in range (V >= the lower V bound,
+    ``255 * diff >= ROCK_CANDIDATE_S * V``, only if the lower S bound is at least 100);
+    the second computes the exact HSV of the flagged pixels (few: gold and other
+    saturated colours) and fixes their rock, obstacle and vision values.
+    """
+    src = warped_rgba.reshape(-1)
+    rgb = warped.reshape(-1)
+    out_nav = nav.reshape(-1)
+    out_obstacles = obstacles.reshape(-1)
+    out_rock = rock.reshape(-1)
+    out_vision = vision.reshape(-1)
+    v_lo = hsv_lower[2]
+    s_bound = ROCK_CANDIDATE_S if hsv_lower[1] >= 100 else 0
+    candidates = 0
+    for i in range(out_nav.size):
+        r = np.int64(src[4 * i])
+        g = np.int64(src[4 * i + 1])
+        b = np.int64(src[4 * i + 2])
+        alpha = np.int64(src[4 * i + 3])
+        rgb[3 * i] = r
+        rgb[3 * i + 1] = g
+        rgb[3 * i + 2] = b
+        lo = min(r, g, b)
+        v = max(r, g, b)
+        is_nav = np.int64(lo > nav_thresh)  # every channel above: the smallest is
+        bright = np.int64(lo > obstacle_thresh)
+        candidate = np.int64((v >= v_lo) & (255 * (v - lo) >= s_bound * v))
+        candidates += candidate
+        obstacle = alpha & (1 - bright)
+        out_nav[i] = is_nav
+        out_rock[i] = candidate
+        out_obstacles[i] = obstacle
+        out_vision[3 * i] = 255 * obstacle
+        out_vision[3 * i + 1] = 0
+        out_vision[3 * i + 2] = 255 * is_nav
+    if candidates == 0:
+        return
+    h_lo, s_lo = hsv_lower[0], hsv_lower[1]
+    h_hi, s_hi, v_hi = hsv_upper[0], hsv_upper[1], hsv_upper[2]
+    half = 1 << (HSV_SHIFT - 1)
+    for i in range(out_rock.size):
+        if out_rock[i] == 0:
+            continue
+        r = np.int64(rgb[3 * i])
+        g = np.int64(rgb[3 * i + 1])
+        b = np.int64(rgb[3 * i + 2])
+        v = max(r, g, b)
+        diff = v - min(r, g, b)
+        s = (diff * sdiv[v] + half) >> HSV_SHIFT
+        is_rock = (v_lo <= v) & (v <= v_hi) & (s_lo <= s) & (s <= s_hi)
+        if is_rock:
+            h = hue_of(r, g, b, v, diff, hdiv)
+            is_rock = (h_lo <= h) & (h <= h_hi)
+        if is_rock:
+            out_obstacles[i] = 0
+            out_vision[3 * i] = 0
+            out_vision[3 * i + 1] = 255
+        else:
+            out_rock[i] = 0

@@ -57,6 +57,8 @@ NAV_THRESH = (165, 165, 165)  # RGB above this: navigable terrain
 OBSTACLE_THRESH = (135, 135, 135)  # RGB not above this: obstacle candidate
 ROCK_HSV_LOWER = np.array([0, 100, 110])  # OpenCV HSV (H 0..180, S/V 0..255)
 ROCK_HSV_UPPER = np.array([70, 255, 255])
+_ROCK_LOWER = ROCK_HSV_LOWER.astype(np.int64)  # for kernels.segment_warped
+_ROCK_UPPER = ROCK_HSV_UPPER.astype(np.int64)
 ROCK_TRIGGER_PIXELS = 20  # more rock pixels than this: go rocking
 # Both thresholds are the same for R, G and B (segment() uses a per-byte threshold then).
 _GREY_THRESH = len(set(NAV_THRESH)) == 1 and len(set(OBSTACLE_THRESH)) == 1
@@ -116,10 +118,15 @@ class Segmentation(tuple):
     """
 
     def __new__(cls, warped: np.ndarray, nav: np.ndarray, obstacles: np.ndarray,
-                rock: np.ndarray) -> "Segmentation":
+                rock: np.ndarray, vision_image: np.ndarray | None = None) -> "Segmentation":
+        """``vision_image`` may pass the vision image of these masks when already made."""
         for a in (warped, nav, obstacles, rock):
             a.setflags(write=False)
-        return super().__new__(cls, (warped, nav, obstacles, rock))
+        self = super().__new__(cls, (warped, nav, obstacles, rock))
+        if vision_image is not None:
+            vision_image.setflags(write=False)
+            self.__dict__["vision_image"] = vision_image  # functools.cached_property's slot
+        return self
 
     @functools.cached_property
     def vision_image(self) -> np.ndarray:
@@ -203,6 +210,14 @@ def segment(img: np.ndarray) -> Segmentation:
     rgba[:, :, 3] = _all_above(rgba, NAV_THRESH[0]) ^ 1 if _GREY_THRESH else \
         color_thresh(img, NAV_THRESH) ^ 1
     warped_rgba = perspect_transform(rgba)
+    if _GREY_THRESH:  # the rest in one compiled pass
+        shape = warped_rgba.shape[:2]
+        warped, vision = np.empty(shape + (3,), np.uint8), np.empty(shape + (3,), np.uint8)
+        nav, obstacles, rock = (np.empty(shape, np.uint8) for _ in range(3))
+        kernels.segment_warped(warped_rgba, NAV_THRESH[0], OBSTACLE_THRESH[0], _ROCK_LOWER,
+                               _ROCK_UPPER, kernels.HSV_SDIV, kernels.HSV_HDIV,
+                               warped, nav, obstacles, rock, vision)
+        return Segmentation(warped, nav, obstacles, rock, vision_image=vision)
     warped = cv2.cvtColor(warped_rgba, cv2.COLOR_RGBA2RGB)
     in_view = cv2.extractChannel(warped_rgba, 3)  # warp(NOT (img > 165)), 0/1
     if _GREY_THRESH:

@@ -199,3 +199,66 @@ def test_segmentation_world_cells_far_outside_the_map_use_the_plain_formulas():
     for pose in [(1e12, -1e12, 90.0), (5e9, 50.0, 10.0), (50.0, -2e9, 300.0)]:
         for got, mask in zip(seg.world_cells(*pose), seg[1:]):
             np.testing.assert_array_equal(got, numpy_unique_cells(mask, pose))
+
+
+# --------------------------------------------------------------------------- #
+# Segmentation after the warp
+# --------------------------------------------------------------------------- #
+def every_colour_rgba(alpha_seed: int = 0) -> np.ndarray:
+    """(4096, 4096, 4) uint8: every RGB colour once, random 0/1 alpha."""
+    r, g, b = np.meshgrid(np.arange(256, dtype=np.uint8), np.arange(256, dtype=np.uint8),
+                          np.arange(256, dtype=np.uint8), indexing="ij")
+    alpha = np.random.default_rng(alpha_seed).integers(0, 2, r.shape, dtype=np.uint8)
+    return np.stack([r, g, b, alpha], axis=-1).reshape(4096, 4096, 4)
+
+
+def numpy_segment_warped(warped_rgba):
+    """segment()'s OpenCV/NumPy steps after the warp (Listing 4 with 0/1 masks)."""
+    warped = np.ascontiguousarray(warped_rgba[..., :3])
+    nav = perception.color_thresh(warped, perception.NAV_THRESH)
+    bright = perception.color_thresh(warped, perception.OBSTACLE_THRESH)
+    rock = perception.rock_thresh(warped)
+    obstacles = warped_rgba[..., 3] & ((bright | rock) ^ 1)
+    vision = np.dstack([obstacles, rock, nav]) * np.uint8(255)
+    return warped, nav, obstacles, rock, vision
+
+
+def kernel_segment_warped(warped_rgba):
+    shape = warped_rgba.shape[:2]
+    out = [np.empty(shape + (3,), np.uint8)] + [np.empty(shape, np.uint8) for _ in range(3)] \
+        + [np.empty(shape + (3,), np.uint8)]
+    kernels.segment_warped(warped_rgba, perception.NAV_THRESH[0], perception.OBSTACLE_THRESH[0],
+                           perception._ROCK_LOWER, perception._ROCK_UPPER, kernels.HSV_SDIV,
+                           kernels.HSV_HDIV, *out)
+    return out
+
+
+def test_segment_warped_equals_opencv_on_every_colour():
+    """All 2^24 colours: OpenCV's HSV, inRange and the thresholds, bit for bit."""
+    rgba = every_colour_rgba()
+    for got, expected in zip(kernel_segment_warped(rgba), numpy_segment_warped(rgba)):
+        np.testing.assert_array_equal(got, expected)
+
+
+def test_segment_warped_on_real_and_random_warped_frames():
+    for img in sample_images():
+        rgba = cv2.cvtColor(img, cv2.COLOR_RGB2RGBA)
+        rgba[..., 3] = perception.color_thresh(img, perception.NAV_THRESH) ^ 1
+        warped_rgba = perception.perspect_transform(rgba)
+        for got, expected in zip(kernel_segment_warped(warped_rgba),
+                                 numpy_segment_warped(warped_rgba)):
+            np.testing.assert_array_equal(got, expected)
+
+
+def test_hsv_tables_give_opencv_hsv_on_every_colour():
+    rgb = np.ascontiguousarray(every_colour_rgba()[..., :3])
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV).reshape(-1, 3).astype(np.int64)
+    c = rgb.reshape(-1, 3).astype(np.int64)
+    v, diff = c.max(axis=1), c.max(axis=1) - c.min(axis=1)
+    np.testing.assert_array_equal(hsv[:, 2], v)
+    s = (diff * kernels.HSV_SDIV[v] + (1 << (kernels.HSV_SHIFT - 1))) >> kernels.HSV_SHIFT
+    np.testing.assert_array_equal(hsv[:, 1], s)
+    sample = np.random.default_rng(35).choice(c.shape[0], 20000, replace=False)
+    for i in sample:  # the hue, through the kernel's own function
+        r, g, b = c[i]
+        assert kernels.hue_of(r, g, b, v[i], diff[i], kernels.HSV_HDIV) == hsv[i, 0]
