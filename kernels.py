@@ -6,10 +6,11 @@ without ``fastmath``: no FMA contraction, no reassociation), the same integer tr
 and clipping. ``tests/test_kernels.py`` checks each kernel against the NumPy formula it
 replaces, on real frames and random inputs.
 
-Compiled once and cached on disk (``cache=True``: ``__pycache__`` beside this file, or,
-when that is not writable, numba's user-wide cache directory; ``NUMBA_CACHE_DIR``
-overrides both). The first import after a change compiles (about a few seconds); later
-imports load the cache.
+Compiled on first call and cached on disk (``cache=True``): in ``__pycache__`` beside
+this file, or, when that is not writable, numba's user-wide cache (``~/.cache/numba``);
+``NUMBA_CACHE_DIR`` overrides both. Compiling all kernels takes about 5 s on the busy
+2-core development machine, loading them from the cache about 0.5 s; ``rover_drive``
+does either before it listens (``warm_up``), not in the first telemetry.
 
 Frames and units: world map cells are (x, y) in metres, flat index ``y * 200 + x``; the
 world map is (200, 200, 3) float32 (red obstacle evidence, green rock, blue navigable);
@@ -17,8 +18,28 @@ rover-frame pixel coordinates are in top-down pixels (10 px = 1 m).
 """
 from __future__ import annotations
 
+import warnings
+
 import numba
 import numpy as np
+
+
+def compiled(inline: str = "never"):
+    """``numba.njit(cache=True, nogil=True)``, without ``fastmath`` (IEEE semantics).
+
+    When numba finds no writable cache directory (it raises at decoration time: the
+    source tree and the user-wide cache both read-only, and no ``NUMBA_CACHE_DIR``), the
+    kernel is compiled without the disk cache instead: in every process, a few seconds.
+    """
+    def decorate(func):
+        try:
+            return numba.njit(cache=True, nogil=True, inline=inline)(func)
+        except RuntimeError as exc:  # "cannot cache function ...: no locator available"
+            warnings.warn(f"kernels: {exc}; compiling {func.__name__} without a disk cache "
+                          f"(set NUMBA_CACHE_DIR to a writable directory)", RuntimeWarning)
+            return numba.njit(cache=False, nogil=True, inline=inline)(func)
+    return decorate
+
 
 #: Per support pixel, the bits of ``support_cells``' mask code.
 NAV_BIT, OBSTACLE_BIT, ROCK_BIT = 1, 2, 4
@@ -32,7 +53,7 @@ SEEN = np.float32(255.0)
 MAX_POSITION = 1e9
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled()
 def support_cells(nav, obstacles, rock, support_index, support_x, support_y,
                   cos, sin, xpos, ypos, scale, world_size):
     """The unique flat world cells (sorted int64) of the (navigable, obstacle, rock) pixels.
@@ -119,7 +140,7 @@ def support_cells(nav, obstacles, rock, support_index, support_x, support_y,
     return out_nav, out_obs, out_rock
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled()
 def update_unique_cells(cells, nav, obstacle, rock):
     """Report Listing 10 on a (N, 3) float32 view of the world map, in place.
 
@@ -142,7 +163,7 @@ def update_unique_cells(cells, nav, obstacle, rock):
         cells[c, 2] = SEEN
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled()
 def map_scores(worldmap, ground_truth, samples_x, samples_y, located_within):
     """The counts and located flags of ``supporting_functions.map_statistics``.
 
@@ -188,7 +209,7 @@ def map_scores(worldmap, ground_truth, samples_x, samples_y, located_within):
     return good, total, truth_count, located
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled()
 def split_channels(worldmap, red, blue):
     """Copy the obstacle (0) and navigable (2) channels of the (H, W, 3) float32 world map
     into the contiguous (H, W) ``red`` and ``blue``; return their nonzero counts."""
@@ -205,7 +226,7 @@ def split_channels(worldmap, red, blue):
     return red_count, blue_count
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled()
 def scale_channel(channel, scale, out):
     """``out = channel * scale`` as NumPy's ``channel *= scale`` computes it for a float32
     array and a float64 scalar: each value widened to float64, multiplied, rounded to
@@ -216,7 +237,7 @@ def scale_channel(channel, scale, out):
         dst[i] = np.float32(np.float64(src[i]) * scale)
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled()
 def plot_map(red, blue, ground_truth, blend, view):
     """The map inset's pixels before the sample marks and text, north up, into ``view``.
 
@@ -255,7 +276,7 @@ HSV_HDIV = np.array([0] + [round((180 << HSV_SHIFT) / (6.0 * i)) for i in range(
 HSV_HUE_RANGE = 180
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@compiled(inline="always")
 def hue_of(r, g, b, v, diff, hdiv):
     """H (0..180) of one RGB pixel (int64 channels, their max ``v`` and max - min ``diff``)
     exactly as ``cv2.cvtColor(..., COLOR_RGB2HSV)`` gives it for uint8."""
@@ -277,7 +298,7 @@ def hue_of(r, g, b, v, diff, hdiv):
 ROCK_CANDIDATE_S = 99
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled()
 def segment_warped(warped_rgba, nav_thresh, obstacle_thresh, hsv_lower, hsv_upper,
                    sdiv, hdiv, warped, nav, obstacles, rock, vision):
     """``segment()`` after the warp: two passes over the warped RGBA image.

@@ -413,6 +413,30 @@ AUTOPILOTS = {"report": "rover_drive:Autopilot", "explorer": "explorer.autopilot
 DEFAULT_AUTOPILOT = "report"
 
 
+def warm_up(ground_truth: np.ndarray) -> float:
+    """Run the report's pipeline once on a synthetic frame, so that the compiled kernels
+    (kernels.py) are compiled or loaded from numba's disk cache now rather than in the
+    first telemetry; returns the seconds it took. Only module-level caches that check
+    their inputs are touched."""
+    import base64
+
+    import cv2
+
+    t0 = time.perf_counter()
+    frame = np.zeros((160, 320, 3), np.uint8)
+    frame[80:, :] = (180, 170, 160)  # some navigable ground
+    frame[100:110, 150:160] = (200, 170, 20)  # and a gold rock
+    ok, jpeg = cv2.imencode(".jpg", frame)
+    data = {"steering_angle": "0", "throttle": "0", "brake": "0", "speed": "0",
+            "position": "100;100", "pitch": "0", "yaw": "0", "roll": "0", "near_sample": "0",
+            "picking_up": "0", "sample_count": "1", "samples_x": "101", "samples_y": "100",
+            "image": base64.b64encode(jpeg.tobytes()).decode("ascii")}
+    autopilot = Autopilot.create(ground_truth, name="warm-up")
+    autopilot.step(data, now=0.0)
+    autopilot.step(data, now=0.0)  # the repeated-telemetry path too
+    return time.perf_counter() - t0
+
+
 def autopilot_class(name: str = DEFAULT_AUTOPILOT) -> type[Autopilot]:
     """The ``Autopilot`` class registered as ``name`` (ValueError for an unknown name)."""
     import importlib
@@ -672,6 +696,7 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         log.error("%s", exc)
         return 2
+    log.debug("compiled kernels ready in %.2f s", warm_up(ground_truth))
     server = RoverServer(ground_truth, image_folder=args.image_folder,
                          snapshots=args.snapshots, snapshot_every=args.snapshot_every,
                          autopilot=args.autopilot)

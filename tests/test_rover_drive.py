@@ -438,3 +438,10 @@ def test_a_subclass_overriding_drive_gets_fresh_scores_and_insets(ground_truth_p
         views.append(payload["inset_image1"])
     assert len(set(views)) == 3 and painter.stats.fidelity == 100.0
     assert not painter.completed
+
+
+def test_warm_up_runs_the_pipeline():
+    import rover_drive
+    from supporting_functions import DEFAULT_GROUND_TRUTH, load_ground_truth
+
+    assert rover_drive.warm_up(load_ground_truth(DEFAULT_GROUND_TRUTH)) >= 0
