@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import numpy as np
 
+import kernels
 from supporting_functions import RoverState
 
 STUCK_FRAMES = 400  # frames nearly motionless before declaring 'stuck'
@@ -78,7 +79,8 @@ def mean_angle_deg(angles) -> float:
     angles = np.asarray(angles, dtype=float)
     if angles.size == 0:
         return 0.0
-    return float(np.clip(np.mean(angles * 180 / np.pi), -MAX_STEER, MAX_STEER))
+    mean = kernels.mean_degrees(angles) if angles.ndim == 1 else np.mean(angles * 180 / np.pi)
+    return float(np.clip(mean, -MAX_STEER, MAX_STEER))
 
 
 def _count_motionless(Rover: RoverState) -> None:

@@ -371,3 +371,96 @@ def segment_warped(warped_rgba, nav_thresh, obstacle_thresh, hsv_lower, hsv_uppe
             out_vision[3 * i + 1] = 255
         else:
             out_rock[i] = 0
+
+
+#: NumPy's pairwise summation: blocks of at most this many values are summed with 8
+#: accumulators (numpy/_core/src/umath/loops_utils.h.src).
+PAIRWISE_BLOCK = 128
+
+
+@compiled(inline="always")
+def _degrees_block(angles, lo, n):
+    """NumPy's ``pairwise_sum`` of a block of n <= ``PAIRWISE_BLOCK`` values of
+    ``angles[lo:] * 180 / pi``, each converted as NumPy's ``angles * 180 / np.pi``
+    does: (a * 180) / pi. Fewer than 8: in order from 0.0; else 8 accumulators."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += angles[i] * 180 / np.pi
+        return res
+    r0 = angles[lo] * 180 / np.pi
+    r1 = angles[lo + 1] * 180 / np.pi
+    r2 = angles[lo + 2] * 180 / np.pi
+    r3 = angles[lo + 3] * 180 / np.pi
+    r4 = angles[lo + 4] * 180 / np.pi
+    r5 = angles[lo + 5] * 180 / np.pi
+    r6 = angles[lo + 6] * 180 / np.pi
+    r7 = angles[lo + 7] * 180 / np.pi
+    i = lo + 8
+    end = lo + n - n % 8
+    while i < end:
+        r0 += angles[i] * 180 / np.pi
+        r1 += angles[i + 1] * 180 / np.pi
+        r2 += angles[i + 2] * 180 / np.pi
+        r3 += angles[i + 3] * 180 / np.pi
+        r4 += angles[i + 4] * 180 / np.pi
+        r5 += angles[i + 5] * 180 / np.pi
+        r6 += angles[i + 6] * 180 / np.pi
+        r7 += angles[i + 7] * 180 / np.pi
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < lo + n:
+        res += angles[i] * 180 / np.pi
+        i += 1
+    return res
+
+
+@compiled()
+def _pairwise_degrees(angles):
+    """NumPy's pairwise sum of ``angles * 180 / pi``: a block sum for at most
+    ``PAIRWISE_BLOCK`` values, else sum(first half) + sum(rest), the half rounded down to
+    a multiple of 8. Evaluated with an explicit stack (numba's disk cache does not
+    handle recursive functions)."""
+    depth = 64  # halving 2^63 values takes fewer levels
+    lo_of = np.empty(depth, np.int64)
+    n_of = np.empty(depth, np.int64)
+    left = np.empty(depth, np.float64)  # a pending node's first-half sum
+    stage = np.empty(depth, np.int64)  # 0: first half to do, 1: second half to do
+    top = 0
+    lo_of[0] = 0
+    n_of[0] = angles.size
+    stage[0] = 0
+    while True:
+        lo, n = lo_of[top], n_of[top]
+        if n > PAIRWISE_BLOCK:  # an inner node: descend into the half that is next
+            half = n // 2
+            half -= half % 8
+            if stage[top] == 0:
+                child_lo, child_n = lo, half
+            else:
+                child_lo, child_n = lo + half, n - half
+            top += 1
+            lo_of[top] = child_lo
+            n_of[top] = child_n
+            stage[top] = 0
+            continue
+        value = _degrees_block(angles, lo, n)  # a leaf: pass its sum up
+        while True:
+            if top == 0:  # the node just completed is the root
+                return value
+            top -= 1  # its parent
+            if stage[top] == 0:  # the first half is done: keep it, do the second
+                left[top] = value
+                stage[top] = 1
+                break
+            value = left[top] + value  # both halves done: the parent's sum
+
+
+@compiled()
+def mean_degrees(angles):
+    """``np.mean(angles * 180 / np.pi)`` of a non-empty 1-D float64 array (radians ->
+    the mean in degrees), bit for bit: NumPy's add.reduce of a contiguous float64 array
+    is 0.0 + the pairwise sum of all values, then the division by the count."""
+    total = 0.0
+    total += _pairwise_degrees(angles)
+    return total / angles.size

@@ -262,3 +262,34 @@ def test_hsv_tables_give_opencv_hsv_on_every_colour():
     for i in sample:  # the hue, through the kernel's own function
         r, g, b = c[i]
         assert kernels.hue_of(r, g, b, v[i], diff[i], kernels.HSV_HDIV) == hsv[i, 0]
+
+
+# --------------------------------------------------------------------------- #
+# Decision: the mean steering angle
+# --------------------------------------------------------------------------- #
+def test_mean_degrees_equals_numpy_mean_bit_for_bit():
+    rng = np.random.default_rng(36)
+    sizes = list(range(1, 400)) + list(rng.integers(400, 60000, 150)) + [8192, 8193, 16384, 51200]
+    for n in sizes:
+        angles = rng.uniform(-np.pi / 2, np.pi / 2, n)
+        if n % 3 == 0:
+            angles = np.round(angles, 2)  # many equal values
+        for a in (angles, angles[::2]) if n > 1 else (angles,):
+            expected = np.mean(a * 180 / np.pi)
+            got = kernels.mean_degrees(a)
+            assert got == expected and np.signbit(got) == np.signbit(expected), n
+    for a in (np.array([-0.0]), np.array([-0.0] * 9), np.zeros(300), np.array([1e-300, -1e-300])):
+        expected = np.mean(a * 180 / np.pi)
+        got = kernels.mean_degrees(a)
+        assert got == expected and np.signbit(got) == np.signbit(expected)
+
+
+def test_mean_angle_deg_of_real_frames_equals_numpy():
+    import decision
+
+    for img in sample_images():
+        for angles in (segment(img).nav_polar[1], segment(img).rock_polar[1]):
+            if angles.size:
+                expected = float(np.clip(np.mean(angles * 180 / np.pi), -15, 15))
+                assert decision.mean_angle_deg(angles) == expected
+    assert decision.mean_angle_deg(0) == 0.0 and decision.mean_angle_deg([]) == 0.0
