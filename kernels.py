@@ -8,7 +8,7 @@ replaces, on real frames and random inputs.
 
 Compiled on first call and cached on disk (``cache=True``): in ``__pycache__`` beside
 this file, or, when that is not writable, numba's user-wide cache (``~/.cache/numba``);
-``NUMBA_CACHE_DIR`` overrides both. Compiling all kernels takes about 5 s on the busy
+``NUMBA_CACHE_DIR`` overrides both. Compiling all kernels takes 3-7 s on the busy
 2-core development machine, loading them from the cache about 0.5 s; ``rover_drive``
 does either before it listens (``warm_up``), not in the first telemetry.
 
