@@ -34,6 +34,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+import kernels
 from supporting_functions import RoverState, WORLD_SIZE
 
 log = logging.getLogger(__name__)
@@ -56,6 +57,8 @@ NAV_THRESH = (165, 165, 165)  # RGB above this: navigable terrain
 OBSTACLE_THRESH = (135, 135, 135)  # RGB not above this: obstacle candidate
 ROCK_HSV_LOWER = np.array([0, 100, 110])  # OpenCV HSV (H 0..180, S/V 0..255)
 ROCK_HSV_UPPER = np.array([70, 255, 255])
+_ROCK_LOWER = ROCK_HSV_LOWER.astype(np.int64)  # for kernels.segment_warped
+_ROCK_UPPER = ROCK_HSV_UPPER.astype(np.int64)
 ROCK_TRIGGER_PIXELS = 20  # more rock pixels than this: go rocking
 # Both thresholds are the same for R, G and B (segment() uses a per-byte threshold then).
 _GREY_THRESH = len(set(NAV_THRESH)) == 1 and len(set(OBSTACLE_THRESH)) == 1
@@ -115,10 +118,15 @@ class Segmentation(tuple):
     """
 
     def __new__(cls, warped: np.ndarray, nav: np.ndarray, obstacles: np.ndarray,
-                rock: np.ndarray) -> "Segmentation":
+                rock: np.ndarray, vision_image: np.ndarray | None = None) -> "Segmentation":
+        """``vision_image`` may pass the vision image of these masks when already made."""
         for a in (warped, nav, obstacles, rock):
             a.setflags(write=False)
-        return super().__new__(cls, (warped, nav, obstacles, rock))
+        self = super().__new__(cls, (warped, nav, obstacles, rock))
+        if vision_image is not None:
+            vision_image.setflags(write=False)
+            self.__dict__["vision_image"] = vision_image  # functools.cached_property's slot
+        return self
 
     @functools.cached_property
     def vision_image(self) -> np.ndarray:
@@ -143,32 +151,26 @@ class Segmentation(tuple):
     def rock_pixels(self) -> int:
         return int(np.count_nonzero(self[3]))
 
-    @functools.cached_property
-    def _support_codes(self) -> np.ndarray:
-        """Per pixel of ``SUPPORT``: 1 navigable | 2 obstacle | 4 rock (uint8)."""
-        _, nav, obstacles, rock = self
-        code = obstacles << 1
-        code |= nav
-        code |= rock << 2
-        return code.ravel()[_SUPPORT_FLAT]
-
     def world_cells(self, xpos: float, ypos: float, yaw: float
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The unique flat world cells (``y * 200 + x``) of the (navigable, obstacle, rock)
-        pixels at this pose (m, m, degrees): the cells ``rover_coords`` + ``pix_to_world``
-        give for each mask, as a set. The last pose's answer is kept."""
+        """The unique flat world cells (``y * 200 + x``, sorted int64) of the (navigable,
+        obstacle, rock) pixels at this pose (m, m, degrees): the cells ``rover_coords`` +
+        ``pix_to_world`` give for each mask, as a set. The last pose's answer is kept."""
         pose = (xpos, ypos, yaw)
         cached = self.__dict__.get("_cells")
         if cached is not None and cached[0] == pose:
             return cached[1]
-        keys, x0, y0, width = _support_keys(*pose)
-        # One scatter for the three masks: key = 8 * cell within the pose's window + code.
-        seen = np.zeros(8 * width * width, dtype=bool)
-        seen[keys + self._support_codes] = True
-        found = np.flatnonzero(seen)
-        local, code = found >> 3, found & 7
-        cell = (local // width + y0) * WORLD_SIZE + (local % width + x0)
-        result = tuple(_dedupe_sorted(cell[(code & bit) != 0]) for bit in (1, 2, 4))
+        _, nav, obstacles, rock = self
+        if not (abs(xpos) < kernels.MAX_POSITION and abs(ypos) < kernels.MAX_POSITION):
+            result = tuple(_unique_world_cells(m, pose) for m in (nav, obstacles, rock))
+            self.__dict__["_cells"] = (pose, result)
+            return result
+        cos, sin = _yaw_cos_sin(yaw)
+        result = kernels.support_cells(nav.ravel(), obstacles.ravel(), rock.ravel(),
+                                       _SUPPORT_INDEX, _SUPPORT_X, _SUPPORT_Y, cos, sin,
+                                       float(xpos), float(ypos), float(SCALE), WORLD_SIZE)
+        for a in result:
+            a.setflags(write=False)
         self.__dict__["_cells"] = (pose, result)
         return result
 
@@ -208,6 +210,14 @@ def segment(img: np.ndarray) -> Segmentation:
     rgba[:, :, 3] = _all_above(rgba, NAV_THRESH[0]) ^ 1 if _GREY_THRESH else \
         color_thresh(img, NAV_THRESH) ^ 1
     warped_rgba = perspect_transform(rgba)
+    if _GREY_THRESH:  # the rest in one compiled pass
+        shape = warped_rgba.shape[:2]
+        warped, vision = np.empty(shape + (3,), np.uint8), np.empty(shape + (3,), np.uint8)
+        nav, obstacles, rock = (np.empty(shape, np.uint8) for _ in range(3))
+        kernels.segment_warped(warped_rgba, NAV_THRESH[0], OBSTACLE_THRESH[0], _ROCK_LOWER,
+                               _ROCK_UPPER, kernels.HSV_SDIV, kernels.HSV_HDIV,
+                               warped, nav, obstacles, rock, vision)
+        return Segmentation(warped, nav, obstacles, rock, vision_image=vision)
     warped = cv2.cvtColor(warped_rgba, cv2.COLOR_RGBA2RGB)
     in_view = cv2.extractChannel(warped_rgba, 3)  # warp(NOT (img > 165)), 0/1
     if _GREY_THRESH:
@@ -307,7 +317,7 @@ def world_cell_index(xpos: float, ypos: float, yaw: float) -> np.ndarray:
 SUPPORT = (perspect_transform(np.full((IMAGE_HEIGHT, IMAGE_WIDTH, 3), 255, np.uint8)).max(axis=2) > 0) \
     | (perspect_transform(np.full((IMAGE_HEIGHT, IMAGE_WIDTH), 255, np.uint8)) > 0)
 SUPPORT.setflags(write=False)
-_SUPPORT_FLAT = SUPPORT.ravel()
+_SUPPORT_INDEX = np.flatnonzero(SUPPORT)  # their flat indices, row-major
 _SUPPORT_X = GRID_X[SUPPORT]  # rover-frame x, y (px) of the support pixels, row-major
 _SUPPORT_Y = GRID_Y[SUPPORT]
 
@@ -321,24 +331,17 @@ def _polar_of(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return dists, angles
 
 
-@functools.lru_cache(maxsize=4)  # the simulator repeats each pose (several chains)
-def _support_keys(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, int, int, int]:
-    """``pix_to_world`` of the ``SUPPORT`` pixels as keys into a small window of the map.
+def _unique_world_cells(mask: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
+    """Sorted unique flat cells of ``rover_coords`` + ``pix_to_world`` of a mask (the plain
+    formulas: for poses outside ``support_cells``' range, e.g. not finite)."""
+    x, y = pix_to_world(*rover_coords(mask), *pose, WORLD_SIZE, SCALE)
+    return np.unique(y * WORLD_SIZE + x)
 
-    Returns (keys, x0, y0, width): the pixel's cell is (x0 + k // 8 % width,
-    y0 + k // 8 // width) for key k; the window is the cells' bounding box, width^2 cells.
-    """
-    x_world, y_world = _support_world_cells(xpos, ypos, yaw)
-    x0, y0 = int(x_world.min()), int(y_world.min())
-    width = max(int(x_world.max()) - x0, int(y_world.max()) - y0) + 1
-    # key = ((y - y0) * width + (x - x0)) * 8, in place
-    keys = y_world
-    keys *= 8 * width
-    x_world <<= 3
-    keys += x_world
-    keys -= 8 * (y0 * width + x0)
-    keys.setflags(write=False)
-    return keys, x0, y0, width
+
+def _yaw_cos_sin(yaw: float) -> tuple[float, float]:
+    """cos and sin of ``yaw`` degrees exactly as ``rotate_pix`` computes them (NumPy)."""
+    yaw_rad = yaw * np.pi / 180
+    return float(np.cos(yaw_rad)), float(np.sin(yaw_rad))
 
 
 def _support_world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
@@ -347,8 +350,7 @@ def _support_world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarr
     The same floating-point operations on the same operands, in the same order (so the
     same cells), done in place: the x and y world cells (int64) of the support pixels.
     """
-    yaw_rad = yaw * np.pi / 180  # rotate_pix
-    cos, sin = np.cos(yaw_rad), np.sin(yaw_rad)
+    cos, sin = _yaw_cos_sin(yaw)
     cells = []
     for a, b, sign in ((cos, sin, -1), (sin, cos, 1)):
         rot = _SUPPORT_X * a  # x' = x cos - y sin, y' = x sin + y cos
@@ -363,16 +365,6 @@ def _support_world_cells(xpos: float, ypos: float, yaw: float) -> tuple[np.ndarr
         np.clip(cell, 0, WORLD_SIZE - 1, out=cell)
         cells.append(cell)
     return cells[0], cells[1]
-
-
-def _dedupe_sorted(cells: np.ndarray) -> np.ndarray:
-    """Drop repeats from a sorted 1-D array."""
-    if cells.size < 2:
-        return cells
-    keep = np.empty(cells.size, dtype=bool)
-    keep[0] = True
-    np.not_equal(cells[1:], cells[:-1], out=keep[1:])
-    return cells[keep]
 
 
 def update_worldmap(worldmap: np.ndarray, nav_xy, obstacle_xy, rock_xy) -> None:
@@ -409,6 +401,10 @@ def update_worldmap_cells(worldmap: np.ndarray, nav: np.ndarray, obstacle: np.nd
 def _update_unique_cells(worldmap: np.ndarray, nav: np.ndarray, obstacle: np.ndarray,
                          rock: np.ndarray) -> None:
     """``update_worldmap_cells`` for lists that hold each cell at most once."""
+    if worldmap.dtype == np.float32 and worldmap.ndim == 3 and worldmap.shape[2] == 3 \
+            and worldmap.flags.c_contiguous:  # the RoverState's map: the compiled kernel
+        kernels.update_unique_cells(worldmap.reshape(-1, 3), nav, obstacle, rock)
+        return
     cells = worldmap.reshape(-1, 3)
     cells[obstacle, 0] += 2
     cells[nav, 0] = 0
