@@ -156,6 +156,22 @@ class ExplorerAutopilot(Autopilot):
             return None
         return math.hypot(self.rover.pos[0] - self.start_pose[0], self.rover.pos[1] - self.start_pose[1])
 
+    def view_overlay(self) -> dict:
+        """The current plan for the live view: ``path`` [[x, y], ...] (m, world frame, at most
+        200 points) and ``target`` [x, y] (the frontier goal, the rock approached or home)."""
+        path = None
+        if self.path is not None and len(self.path):
+            step = max(1, len(self.path) // 200)
+            path = [[round(float(x), 2), round(float(y), 2)] for x, y in self.path[::step]]
+        target = None
+        if self.mode == "approach" and self.target_rock is not None:
+            target = [round(float(self.target_rock.x), 2), round(float(self.target_rock.y), 2)]
+        elif self.mode in ("home", "done") and self.start_pose is not None:
+            target = [round(float(self.start_pose[0]), 2), round(float(self.start_pose[1]), 2)]
+        elif self.goal is not None:
+            target = [self.goal[0] + 0.5, self.goal[1] + 0.5]
+        return {"path": path, "target": target, "mode": self.mode}
+
     def summary(self) -> dict:
         out = super().summary()
         d = self.distance_to_start()
@@ -207,6 +223,14 @@ class ExplorerAutopilot(Autopilot):
             self.start_pose = pose
         if new_frame:
             _, nav, obstacles, rock = frame.segmentation
+            # The vision inset (obstacles red, rock green, navigable blue), as the report's shows.
+            vision = getattr(frame.segmentation, "vision_image", None)
+            if vision is not None:
+                np.copyto(rover.vision_image, vision)
+            else:
+                rover.vision_image[:, :, 0] = obstacles * 255
+                rover.vision_image[:, :, 1] = rock * 255
+                rover.vision_image[:, :, 2] = nav * 255
             self.grid.update(rover.pos, rover.yaw, rover.pitch, rover.roll, nav, obstacles, rock, tick)
             self.grid.write_worldmap(rover.worldmap)
         self._prev_frame, self._prev_pose = frame, pose

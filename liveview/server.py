@@ -197,6 +197,9 @@ class LiveView:
         return {
             "rover": autopilot.name, "rovers": list(self.rovers), "seq": view["seq"],
             "time": round(rover.total_time or 0.0, 2), "telemetries": autopilot.frames,
+            # the explorer counts simulated time in frames; the report's only has the wall clock
+            "sim_time": (round(float(autopilot.sim_time), 2)
+                         if isinstance(getattr(autopilot, "sim_time", None), (int, float)) else None),
             "fps": round(view["fps"], 1),
             "mapped": stats.mapped if stats else 0.0, "fidelity": stats.fidelity if stats else 0.0,
             "located": stats.located if stats else 0, "collected": rover.samples_collected,

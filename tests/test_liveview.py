@@ -8,14 +8,12 @@ artifact (``$ROVER_TEST_ARTIFACTS``, default ``test-artifacts/``).
 """
 from __future__ import annotations
 
-import base64
 import json
 import os
 import shutil
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 import urllib.error
 import urllib.request
@@ -26,9 +24,10 @@ import numpy as np
 import pytest
 
 from conftest import REPO, free_port
+from liveview.devtools import find_chromium, open_page
 
 ARTIFACTS = Path(os.environ.get("ROVER_TEST_ARTIFACTS", REPO / "test-artifacts"))
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMIUM = find_chromium()
 
 
 def get(url: str, timeout: float = 5.0) -> bytes:
@@ -106,61 +105,16 @@ def test_view_api_and_a_browser_that_never_reads(tmp_path):
     assert report["frames"] == 600 and report["completed"]
 
 
-class DevTools:
-    """A minimal Chrome DevTools Protocol client (one page)."""
-
-    def __init__(self, ws_url: str) -> None:
-        import websocket
-
-        self.ws = websocket.create_connection(ws_url, timeout=30, suppress_origin=True)
-        self.next_id = 0
-
-    def call(self, method: str, **params):
-        self.next_id += 1
-        self.ws.send(json.dumps({"id": self.next_id, "method": method, "params": params}))
-        while True:
-            message = json.loads(self.ws.recv())
-            if message.get("id") == self.next_id:
-                if "error" in message:
-                    raise RuntimeError(f"{method}: {message['error']}")
-                return message["result"]
-
-    def evaluate(self, expression: str):
-        result = self.call("Runtime.evaluate", expression=expression, returnByValue=True)
-        return result["result"].get("value")
-
-    def close(self) -> None:
-        self.ws.close()
-
-
 @pytest.mark.skipif(CHROMIUM is None and not os.environ.get("CI"),
                     reason="chromium not installed (apt-get install chromium; .ci/run does)")
 def test_page_in_a_real_browser(tmp_path):
     assert CHROMIUM, "CI must have Debian's chromium (installed by .ci/run)"
     port, devtools_port = free_port(), free_port()
     proc = start_mission(tmp_path, port, duration=120)
-    profile = tempfile.mkdtemp(prefix="chromium-")
-    browser = None
+    browser = profile = None
     try:
         wait_for_state(f"http://127.0.0.1:{port}/")
-        browser = subprocess.Popen(
-            [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
-             "--disable-extensions", f"--user-data-dir={profile}",
-             f"--remote-debugging-port={devtools_port}", "--window-size=1280,800",
-             f"http://127.0.0.1:{port}/"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.monotonic() + 60
-        page = None
-        while page is None:
-            try:
-                targets = json.loads(get(f"http://127.0.0.1:{devtools_port}/json"))
-                page = next((t for t in targets if t.get("type") == "page"), None)
-            except OSError:
-                pass
-            if page is None:
-                assert time.monotonic() < deadline, "chromium did not open the page"
-                time.sleep(0.3)
-        tools = DevTools(page["webSocketDebuggerUrl"])
+        browser, tools, profile = open_page(CHROMIUM, f"http://127.0.0.1:{port}/", devtools_port)
         try:
             def figures() -> dict:
                 return tools.evaluate("""({
@@ -189,9 +143,8 @@ def test_page_in_a_real_browser(tmp_path):
                 let n = 0; for (let i = 0; i < d.length; i += 4) if (d[i] + d[i+1] + d[i+2] > 60) n++;
                 return n; })()""")
             assert lit > 500
-            shot = tools.call("Page.captureScreenshot", format="png")
             ARTIFACTS.mkdir(parents=True, exist_ok=True)
-            (ARTIFACTS / "liveview.png").write_bytes(base64.b64decode(shot["data"]))
+            (ARTIFACTS / "liveview.png").write_bytes(tools.screenshot())
         finally:
             tools.close()
     finally:
@@ -199,4 +152,5 @@ def test_page_in_a_real_browser(tmp_path):
             browser.terminate()
             browser.wait(20)
         stop(proc)
-        shutil.rmtree(profile, ignore_errors=True)
+        if profile is not None:
+            shutil.rmtree(profile, ignore_errors=True)

@@ -46,7 +46,8 @@ function draw() {
 
 function showFigures(s) {
   $("rover").textContent = s.rover + (s.completed ? " (mission complete)" : "");
-  $("time").textContent = s.time.toFixed(1) + " s";
+  $("time").textContent = s.sim_time !== null ? s.sim_time.toFixed(1) + " s simulated"
+                                               : s.time.toFixed(1) + " s elapsed";
   $("mapped").textContent = s.mapped.toFixed(1) + " %";
   $("fidelity").textContent = s.fidelity.toFixed(1) + " %";
   $("rocks").textContent = s.located + " / " + s.collected + " of " + s.to_find;
