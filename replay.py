@@ -30,9 +30,10 @@ import numpy as np
 
 from perception import perception_step, perspect_transform, segment
 from safeguards.ground_truth_check import check_recording, default_ground_truth_path, misfit_message
-from supporting_functions import (DEFAULT_GROUND_TRUTH, RoverState, VideoWriter,
-                                  compose_video_frame, iter_recording_images, load_ground_truth,
-                                  map_statistics, map_view, read_recording, tune_malloc)
+from roversim.recording import (VideoWriter, compose_video_frame, iter_recording_images,
+                                read_recording)
+from supporting_functions import (DEFAULT_GROUND_TRUTH, RoverState, load_ground_truth,
+                                  map_statistics, map_view, tune_malloc)
 
 log = logging.getLogger("replay")
 

@@ -41,8 +41,8 @@ import numpy as np
 
 from decision import decision_step
 from perception import perception_step, segment
-from supporting_functions import (DEFAULT_GROUND_TRUTH, JpegCache, MapStats, RecordingWriter,
-                                  RoverState, Telemetry, TelemetryError, create_output_images,
+from roversim.recording import RecordingWriter
+from supporting_functions import (DEFAULT_GROUND_TRUTH, JpegCache, MapStats, RoverState, Telemetry, TelemetryError, create_output_images,
                                   encode_jpeg_b64, load_ground_truth,
                                   map_statistics, map_view, parse_telemetry, tune_malloc,
                                   update_rover)

@@ -27,7 +27,6 @@ import argparse
 import base64
 import contextlib
 import json
-import os
 import signal
 import statistics
 import subprocess
@@ -44,6 +43,7 @@ sys.path.insert(0, str(REPO))
 import rover_drive  # noqa: E402
 import supporting_functions as sf  # noqa: E402
 from rover_drive import Autopilot  # noqa: E402
+from roversim.recording import read_recording  # noqa: E402
 
 UDACITY = REPO.parent / "shared" / "udacity"
 
@@ -65,7 +65,7 @@ def telemetry_frames(limit: int) -> tuple[list[dict], np.ndarray, str]:
     """Telemetry dicts (Unity format) and a ground truth to score against."""
     dataset = UDACITY / "test_dataset"
     if (dataset / "robot_log.csv").is_file():
-        rows = sf.read_recording(dataset)[:limit]
+        rows = read_recording(dataset)[:limit]
         truth = sf.load_ground_truth(UDACITY / "calibration_images" / "map_bw.png")
         images = [r.image_path.read_bytes() for r in rows]
         source = f"{dataset} ({len(rows)} real frames)"

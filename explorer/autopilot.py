@@ -36,7 +36,7 @@ from supporting_functions import RoverState
 
 from .control import MAX_STEER, Command, PurePursuit, to_rover_frame
 from .mapping import EvidenceGrid, Rock
-from .planning import PathPlanner, cost_grid, frontier_cells, frontier_clusters, path_blocked
+from .planning import PathPlanner, cost_grid, frontier_cells, frontier_clusters
 from .recovery import Recovery, StuckDetector, cells_ahead
 
 log = logging.getLogger(__name__)

@@ -255,8 +255,8 @@ def main() -> None:
     import argparse
     from pathlib import Path
 
-    from supporting_functions import (iter_recording_images, load_ground_truth, map_statistics,
-                                      read_recording)
+    from roversim.recording import iter_recording_images, read_recording
+    from supporting_functions import load_ground_truth, map_statistics
 
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("dataset", type=Path, nargs="?",

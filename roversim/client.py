@@ -45,7 +45,6 @@ import math
 import select
 import socket
 import struct
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -203,11 +202,8 @@ class _RawWebSocket:
 
 
 def _recording_writer(folder: str | Path, separator: str) -> Any:
-    try:
-        from supporting_functions import RecordingWriter
-    except ImportError:  # run from elsewhere: the project root is the package's parent
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-        from supporting_functions import RecordingWriter
+    from .recording import RecordingWriter
+
     return RecordingWriter(folder, separator=separator)
 
 

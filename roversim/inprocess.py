@@ -28,11 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-from .wire import decode_packet, encode_event, parse_command  # noqa: E402
+from .wire import decode_packet, encode_event, parse_command
 
 log = logging.getLogger("roversim.inprocess")
 

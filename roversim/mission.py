@@ -68,13 +68,15 @@ class VideoHook:
     frame carry the same image, which the autopilot keeps as one ``last_frame``."""
 
     def __init__(self, path: Path, fps: float):
-        from supporting_functions import VideoWriter
+        from .recording import VideoWriter
 
         self.writer = VideoWriter(path, fps)
         self._last_frame = None
 
     def __call__(self, autopilot, data: Any, event: str) -> None:
-        from supporting_functions import compose_video_frame, map_view
+        from supporting_functions import map_view
+
+        from .recording import compose_video_frame
 
         frame = autopilot.last_frame
         if autopilot.telemetry is None or frame is self._last_frame:

@@ -22,7 +22,8 @@ import pytest
 
 from safeguards import ground_truth_check as gtc
 from conftest import REPO, UDACITY, free_port, requires_udacity
-from supporting_functions import DEFAULT_GROUND_TRUTH, load_ground_truth, read_recording
+from roversim.recording import read_recording
+from supporting_functions import DEFAULT_GROUND_TRUTH, load_ground_truth
 from test_rover_drive import ServerProcess, UnityLikeClient
 
 UDACITY_MAP = UDACITY / "calibration_images" / "map_bw.png"

@@ -28,7 +28,7 @@ import websocket
 
 from conftest import REPO, free_port
 import rover_drive
-from supporting_functions import read_recording
+from roversim.recording import read_recording
 
 
 # --------------------------------------------------------------------------- #

@@ -25,7 +25,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import base64
 import gzip
 import hashlib
 import json
@@ -61,7 +60,7 @@ def _short(data: bytes | str) -> str:
 def udacity_telemetry(dataset: Path = UDACITY / "test_dataset") -> Iterator[dict[str, str]]:
     """The real recording as Unity telemetry dicts (en-US, ';' lists), one per frame."""
     from roversim.wire import telemetry_dict
-    from supporting_functions import read_recording
+    from roversim.recording import read_recording
 
     for row in read_recording(dataset):
         yield telemetry_dict(steering_angle=row.steer, throttle=row.throttle, brake=row.brake,
