@@ -19,7 +19,7 @@ def sweep(tmp_path, jobs: int) -> dict:
          "--duration", "4", "--jobs", str(jobs), "--no-progress", "--out", str(out)],
         capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert "sweep: 2 missions, %d at a time" % jobs in done.stdout
+    assert "sweep (wire): 2 missions, %d at a time" % jobs in done.stdout
     assert done.stdout.count("default  seed ") == 2  # one line per finished run
     return json.loads(out.read_text())
 
