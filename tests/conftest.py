@@ -5,6 +5,8 @@ import socket
 import sys
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,3 +47,18 @@ else:
                               suppress_health_check=[HealthCheck.too_slow])
     import os as _os
     settings.load_profile(_os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+def square_map_png(folder: Path, lo: int = 60, hi: int = 140) -> Path:
+    """A 200x200 ``map_bw.png`` in ``folder``: navigable (white) on [lo, hi) x [lo, hi)."""
+    grey = np.zeros((200, 200), np.uint8)
+    grey[lo:hi, lo:hi] = 255
+    path = Path(folder) / "map_bw.png"
+    cv2.imwrite(str(path), grey)
+    return path
+
+
+@pytest.fixture(scope="module")
+def ground_truth_png(tmp_path_factory) -> Path:
+    """A square world's ground truth for server tests (navigable 60..140 m)."""
+    return square_map_png(tmp_path_factory.mktemp("truth"))

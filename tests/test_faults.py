@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 import rover_drive
-from conftest import REPO
+from conftest import REPO, square_map_png
 from supporting_functions import load_ground_truth
 from test_rover_drive import ServerProcess, UnityLikeClient, corridor_frame, jpeg_b64, telemetry
 
@@ -33,11 +33,7 @@ IMAGES = [jpeg_b64(corridor_frame(shift)) for shift in range(0, 30, 3)]
 
 @pytest.fixture(scope="module")
 def truth(tmp_path_factory) -> Path:
-    grey = np.zeros((200, 200), np.uint8)
-    grey[40:160, 40:160] = 255
-    path = tmp_path_factory.mktemp("truth") / "map_bw.png"
-    cv2.imwrite(str(path), grey)
-    return path
+    return square_map_png(tmp_path_factory.mktemp("truth"), 40, 160)
 
 
 def frame(i: int, x0: float = 100.0, y0: float = 100.0, yaw: float = 0.0) -> dict[str, str]:

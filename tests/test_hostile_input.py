@@ -128,15 +128,6 @@ def server(tmp_path_factory, ground_truth_png):
     proc.stop()
 
 
-@pytest.fixture(scope="module")
-def ground_truth_png(tmp_path_factory) -> Path:
-    grey = np.zeros((200, 200), np.uint8)
-    grey[60:140, 60:140] = 255
-    path = tmp_path_factory.mktemp("truth") / "map_bw.png"
-    cv2.imwrite(str(path), grey)
-    return path
-
-
 def test_image_dimensions_from_headers():
     assert image_dimensions(base64.b64decode(GOOD_IMAGE)) == (320, 160)
     assert image_dimensions(base64.b64decode(giant_jpeg_b64(60000, 1234))) == (60000, 1234)

@@ -60,15 +60,6 @@ def telemetry(image_b64: str, x: float = 100.0, y: float = 100.0, yaw: float = 0
             "samples_y": "74.65;80.78;89.84;12.97;51.66;101.96", "image": image_b64}
 
 
-@pytest.fixture(scope="module")
-def ground_truth_png(tmp_path_factory) -> Path:
-    grey = np.zeros((200, 200), np.uint8)
-    grey[60:140, 60:140] = 255
-    path = tmp_path_factory.mktemp("truth") / "map_bw.png"
-    cv2.imwrite(str(path), grey)
-    return path
-
-
 @pytest.fixture()
 def autopilot(ground_truth_png) -> rover_drive.Autopilot:
     from supporting_functions import load_ground_truth
