@@ -787,37 +787,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "any free port)")
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="log every frame (mode, pose, commands) and the protocol")
-    sim = parser.add_argument_group(
-        "headless mission (--sim): run the autopilot against roversim, no Unity needed")
-    sim.add_argument("--sim", action="store_true",
-                     help="start this server on a free loopback port and drive the headless "
-                          "simulator through a mission, then print the report")
-    sim.add_argument("--duration", type=float, default=600.0,
-                     help="simulated seconds of the mission (default: %(default)s)")
-    sim.add_argument("--world", type=Path, default=None,
-                     help="ground-truth map_bw.png of the world to drive (default: the "
-                          "project's generated world, calibration_images/map_bw.png)")
-    sim.add_argument("--spawn-points", type=Path, default=None,
-                     help="JSON list of [x, y] rock spawn points (default: the world's own)")
-    sim.add_argument("--seed", type=int, default=0,
-                     help="seed of the samples and start yaw (default: %(default)s)")
-    sim.add_argument("--yaw", type=float, default=None,
-                     help="start yaw in degrees (default: random from the seed)")
-    sim.add_argument("--fps", type=float, default=30.0,
-                     help="simulated frames per second (default: %(default)s)")
-    sim.add_argument("--in-process", action="store_true",
-                     help="drive the simulator in this process, without sockets: the same "
-                          "telemetry strings, 3 chains and answers as over the wire, so the same "
-                          "figures, faster (the wire mission, the default, is the one that "
-                          "proves Unity compatibility)")
-    sim.add_argument("--record", type=Path, default=None, metavar="DIR",
-                     help="record the run as a Udacity-format recording (robot_log.csv + IMG/)")
-    sim.add_argument("--report", type=Path, default=None, metavar="JSON",
-                     help="also write the mission report as JSON here")
-    sim.add_argument("--video", type=Path, default=None, metavar="MP4",
-                     help="write a video of camera, vision image and map")
-    sim.add_argument("--no-progress", action="store_true",
-                     help="no progress bar (default: shown when stderr is a terminal)")
+    parser.add_argument("--sim", action="store_true",
+                        help="run a headless mission instead: this server on a free loopback "
+                             "port drives roversim, no Unity needed (roversim/mission.py owns "
+                             "the mission; 'python rover_drive.py --sim --help' lists its "
+                             "options)")
     return parser
 
 
@@ -828,18 +802,27 @@ def setup_logging(verbose: bool) -> None:
         logging.getLogger(noisy).setLevel(logging.INFO if verbose else logging.WARNING)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    setup_logging(args.verbose)
+def start_up(verbose: bool) -> int | None:
+    """Logging, memory tuning and the python-socketio version check; an exit code on failure."""
+    setup_logging(verbose)
     tune_malloc()
     problem = check_socketio_versions()
     if problem:
         log.error("cannot serve the simulator: %s", problem)
         return 2
-    if args.sim:
-        from roversim.mission import run_mission_from_args
+    return None
 
-        return run_mission_from_args(args)
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--sim" in argv:  # the headless mission owns its options and its run
+        from roversim.mission import main as mission_main
+
+        return mission_main(argv)
+    args = build_parser().parse_args(argv)
+    problem = start_up(args.verbose)
+    if problem is not None:
+        return problem
     try:
         ground_truth = load_ground_truth(args.ground_truth)
     except (OSError, ValueError) as exc:

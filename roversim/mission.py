@@ -1,6 +1,9 @@
 """The one-command mission: the autopilot server drives the headless simulator.
 
-``python rover_drive.py --sim`` (see ``--help``) runs this: the autopilot
+This module owns the mission: its options (``build_parser``: the server's plus the mission's)
+and its run. ``python rover_drive.py --sim`` (see ``--sim --help``) hands its command line to
+``main`` here; the server (``rover_drive.RoverServer``) knows nothing of missions (completion
+is this module's ``CompletionHook`` observer). It runs like this: the autopilot
 server (``rover_drive.RoverServer``, eventlet) listens on a free loopback
 port in this process, and the simulator runs as its own process,
 ``python -m roversim``, connecting to it exactly as the Unity simulator
@@ -431,6 +434,57 @@ def _cpu_per_frame(before: tuple, after: tuple | None, frames: int) -> dict | No
             "simulator": round((cpu(after[1]) - cpu(before[1])) * 1e3 / frames, 3)}
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """``rover_drive.py``'s options (the server the mission runs) plus the mission's own."""
+    from rover_drive import build_parser as server_parser
+
+    parser = server_parser()
+    parser.prog = "rover_drive.py --sim"
+    parser.description = ("Headless mission: the autopilot server on a free loopback port drives "
+                          "roversim (the Unity simulator's wire protocol, no Unity needed) for "
+                          "--duration simulated seconds, then prints the report.")
+    sim = parser.add_argument_group(
+        "headless mission (--sim): run the autopilot against roversim, no Unity needed")
+    sim.add_argument("--duration", type=float, default=600.0,
+                     help="simulated seconds of the mission (default: %(default)s)")
+    sim.add_argument("--world", type=Path, default=None,
+                     help="ground-truth map_bw.png of the world to drive (default: the "
+                          "project's generated world, calibration_images/map_bw.png)")
+    sim.add_argument("--spawn-points", type=Path, default=None,
+                     help="JSON list of [x, y] rock spawn points (default: the world's own)")
+    sim.add_argument("--seed", type=int, default=0,
+                     help="seed of the samples and start yaw (default: %(default)s)")
+    sim.add_argument("--yaw", type=float, default=None,
+                     help="start yaw in degrees (default: random from the seed)")
+    sim.add_argument("--fps", type=float, default=30.0,
+                     help="simulated frames per second (default: %(default)s)")
+    sim.add_argument("--in-process", action="store_true",
+                     help="drive the simulator in this process, without sockets: the same "
+                          "telemetry strings, 3 chains and answers as over the wire, so the same "
+                          "figures, faster (the wire mission, the default, is the one that "
+                          "proves Unity compatibility)")
+    sim.add_argument("--record", type=Path, default=None, metavar="DIR",
+                     help="record the run as a Udacity-format recording (robot_log.csv + IMG/)")
+    sim.add_argument("--report", type=Path, default=None, metavar="JSON",
+                     help="also write the mission report as JSON here")
+    sim.add_argument("--video", type=Path, default=None, metavar="MP4",
+                     help="write a video of camera, vision image and map")
+    sim.add_argument("--no-progress", action="store_true",
+                     help="no progress bar (default: shown when stderr is a terminal)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python rover_drive.py --sim ...`` (or ``python -m roversim.mission ...``)."""
+    from rover_drive import start_up
+
+    args = build_parser().parse_args(argv)
+    problem = start_up(args.verbose)
+    if problem is not None:
+        return problem
+    return run_mission_from_args(args)
+
+
 def run_mission_from_args(args: argparse.Namespace) -> int:
     """Entry point of ``rover_drive.py --sim``: run, print, write the report."""
     if args.duration <= 0 or args.fps <= 0:
@@ -457,3 +511,7 @@ def run_mission_from_args(args: argparse.Namespace) -> int:
         args.report.parent.mkdir(parents=True, exist_ok=True)
         args.report.write_text(text + "\n")
     return 0 if report["completed"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
