@@ -160,14 +160,12 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
     from rover_drive import autopilot_class, autopilot_options, save_snapshot
 
     from .client import _recording_writer, _write_recording_extras
-    from .inprocess import run_inprocess
+    from .inprocess import build_world, run_inprocess
     from .simulator import RoverSim
-    from .world import World
 
     output = Path(args.snapshots or DEFAULT_OUTPUT)
     output.mkdir(parents=True, exist_ok=True)
-    world = (World.from_map_bw(args.world, args.spawn_points, seed=args.seed or 0)
-             if args.world is not None else World.default())
+    world = build_world(args.world, args.spawn_points, seed=args.seed)  # as python -m roversim
     sim = RoverSim(world, fps=args.fps)
     sim.reset(seed=args.seed, yaw=args.yaw)
     start = (sim.dynamics.x, sim.dynamics.y)
