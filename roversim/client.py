@@ -207,6 +207,17 @@ def _recording_writer(folder: str | Path, separator: str) -> Any:
     return RecordingWriter(folder, separator=separator)
 
 
+def record_frame(writer: Any, sim: Any, start_stamp: _dt.datetime) -> None:
+    """Write ``sim``'s current frame (its JPEG and pose, the inputs it applied) as one
+    recording row, stamped ``start_stamp`` + the simulated time."""
+    d = sim.dynamics
+    th, br, st = sim.applied
+    writer.write(
+        sim.image_jpeg(), st, th, br, d.speed, d.x, d.y, d.pitch_unity, d.yaw, d.roll_unity,
+        start_stamp + _dt.timedelta(seconds=sim.time),
+    )
+
+
 def _write_recording_extras(folder: Path, sim: Any) -> None:
     """Beside the Udacity files, what ``replay.py`` needs to score the run:
     ``map_bw.png`` (the world's ground truth) and ``samples.json`` (the
@@ -554,13 +565,7 @@ class SimClient:
         return max(0, pending - 1), queued + 1
 
     def _record(self, writer: Any, start_stamp: _dt.datetime) -> None:
-        sim = self.sim
-        d = sim.dynamics
-        th, br, st = sim.applied
-        writer.write(
-            sim.image_jpeg(), st, th, br, d.speed, d.x, d.y, d.pitch_unity, d.yaw, d.roll_unity,
-            start_stamp + _dt.timedelta(seconds=sim.time),
-        )
+        record_frame(writer, self.sim, start_stamp)
 
     # ------------------------------------------------------------------ report
     def report(self, start_xy: tuple[float, float] | None = None) -> dict[str, Any]:

@@ -119,6 +119,18 @@ def format_table(report: dict) -> str:
     return "\n".join(["mission report", *lines])
 
 
+def progress_postfix(stats: Any, collected: int, completed: Any = None) -> str:
+    """The progress bar's figures: the autopilot's scores (``MapStats`` or None), the samples
+    collected and, once an autopilot reports completion, when and whether it is home."""
+    text = (f"mapped {stats.mapped:.1f}% fidelity {stats.fidelity:.1f}% located {stats.located} "
+            if stats else "") + f"collected {collected}"
+    if completed is not None:
+        summary = completed.summary()
+        text += (f" complete at {summary.get('completed_at') or 0:.0f} s"
+                 f"{' home' if summary.get('returned_home') else ''}")
+    return text
+
+
 class CompletionHook:
     """Ends the mission when the autopilot reports its mission complete (``completed``).
 
@@ -159,7 +171,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
 
     from rover_drive import autopilot_class, autopilot_options, save_snapshot
 
-    from .client import _recording_writer, _write_recording_extras
+    from .client import _recording_writer, _write_recording_extras, record_frame
     from .inprocess import build_world, run_inprocess
     from .simulator import RoverSim
 
@@ -187,10 +199,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
 
     def on_frame(telemetry: dict) -> None:
         if writer is not None:
-            d = sim.dynamics
-            th, br, st = sim.applied
-            writer.write(sim.image_jpeg(), st, th, br, d.speed, d.x, d.y, d.pitch_unity, d.yaw,
-                         d.roll_unity, stamp0 + _dt.timedelta(seconds=sim.time))
+            record_frame(writer, sim, stamp0)
         second = int(sim.time + 1e-9)
         if second > last_second[0]:
             last_second[0] = second
@@ -201,11 +210,10 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
                 except Exception:  # an observer must not stop the mission
                     log.exception("progress listener failed")
             if bar is not None:
-                stats = autopilot.stats
                 bar.n = min(sim.time, args.duration)
-                bar.set_postfix_str((f"mapped {stats.mapped:.1f}% fidelity {stats.fidelity:.1f}% "
-                                     f"located {stats.located} " if stats else "")
-                                    + f"collected {sim.samples_collected}", refresh=True)
+                bar.set_postfix_str(progress_postfix(
+                    autopilot.stats, sim.samples_collected,
+                    autopilot if autopilot.completed else None), refresh=True)
 
     def on_answer(pilot: Any) -> None:
         if video is not None:
@@ -313,14 +321,9 @@ def run_mission(args: argparse.Namespace) -> dict:
                 stats = next(iter(server.autopilots.values()), None)
                 stats = stats.stats if stats is not None else None
                 bar.n = min(progress["sim_time"], args.duration)
-                done = completion.autopilot
-                bar.set_postfix_str(
-                    (f"mapped {stats.mapped:.1f}% fidelity {stats.fidelity:.1f}% "
-                     f"located {stats.located} " if stats else "")
-                    + f"collected {progress.get('samples_collected', 0)}"
-                    + (f" complete at {done.summary().get('completed_at') or 0:.0f} s"
-                       f"{' home' if done.summary().get('returned_home') else ''}"
-                       if done is not None else ""), refresh=True)
+                bar.set_postfix_str(progress_postfix(
+                    stats, progress.get("samples_collected", 0), completion.autopilot),
+                    refresh=True)
         returncode = proc.wait()
         cpu1 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     finally:
