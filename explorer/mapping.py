@@ -13,24 +13,30 @@ and a cell is decided by the balance of all its votes:
     navigable  <=> nav >= min_pixels  and  nav >= nav_ratio * (nav + obs)
     obstacle   <=> obs >= min_pixels  and  not navigable
 
+Each top-down pixel is put where it really lies on the ground (``explorer.ground``: the Unity
+camera's geometry with the body's pitch and roll), not where the standard warp's 10 px per metre
+would put it (a metre short at 5 m, which drew walls over the sand in front of them).
+
 Only trustworthy pixels vote:
 
-* **attitude gate**: the flat-ground warp assumes a level camera, and 1 deg of pitch moves a pixel
-  5 m away by about 2 m; frames with |pitch| or |roll| above ``max_tilt`` (deg, the telemetry's
-  0..360 values are wrapped to -180..180 first) are not used at all;
-* **range gate**: only pixels within ``max_range`` m of the rover (and inside the camera's field
-  of view, ``perception.FOV_MASK``) vote: near pixels are many and accurate, far ones few and
-  smeared.
+* **attitude gate**: the ground points assume flat ground under a body whose attitude the
+  telemetry gives; a pitched body usually means uneven ground, where 1 deg of error moves a
+  pixel 5 m away by about 2 m. Frames with |pitch| or |roll| above ``max_tilt`` (deg, the
+  telemetry's 0..360 values are wrapped to -180..180 first) are not used at all, and a tilted
+  frame's pixels vote only within ``tilt_range / tilt`` m;
+* **range gate**: only pixels within ``max_range`` m of the camera (and inside its field of view,
+  ``perception.FOV_MASK``) vote: near pixels are many and accurate, far ones few and smeared.
 
-The top-down view has 10 px per metre, so a fully seen cell gets about 100 pixel votes per frame
-(whatever its distance); ``min_pixels`` is therefore "a part of a cell seen once".
+The top-down view has 10 px per standard metre, so a fully seen cell gets on the order of 100
+pixel votes per frame (fewer far away, where the true ground is stretched); ``min_pixels`` is
+therefore "a part of a cell seen once".
 
 Rocks come from the camera's rock mask: the nearest rock pixel of a frame (the foot of the rock,
-where the flat-ground warp holds) is a rock sighting in world metres; sightings within
+which is on the ground) is a rock sighting in world metres; sightings within
 ``merge_radius`` m of a known rock refine it, weighted by 1 / (0.3 + d)^2 for a sighting from
 d m away (see :class:`RockCatalog`).
 
-Frames: rover frame x forward, y left (warped pixels, 10 px = 1 m, ``perception.GRID_X/GRID_Y``);
+Frames: rover frame x forward, y left, metres from the logged position (``explorer.ground``);
 world frame x, y in metres, 1 cell = 1 m, arrays indexed ``grid[y, x]``; yaw in degrees CCW from
 +x.
 """
@@ -44,6 +50,8 @@ import numpy as np
 import perception
 from supporting_functions import WORLD_SIZE
 
+from .ground import GroundProjection
+
 
 def wrap_degrees(angle: float) -> float:
     """An angle in degrees wrapped to [-180, 180) (telemetry pitch/roll are 0..360)."""
@@ -51,7 +59,7 @@ def wrap_degrees(angle: float) -> float:
 
 
 def is_level(pitch: float, roll: float, max_tilt: float) -> bool:
-    """Whether the body is level enough for the flat-ground warp: |pitch|, |roll| <= max_tilt.
+    """Whether the body is level enough to map from: |pitch|, |roll| <= max_tilt.
 
     ``pitch`` and ``roll`` are degrees in any wrap (359.8 is -0.2).
     """
@@ -126,10 +134,10 @@ class EvidenceGrid:
     """
 
     def __init__(self, size: int = WORLD_SIZE, max_range: float = 10.0, max_tilt: float = 2.0,
-                 nav_ratio: float = 0.6, min_pixels: float = 20.0, rock_range: float = 7.0,
+                 nav_ratio: float = 0.4, min_pixels: float = 20.0, rock_range: float = 7.0,
                  rock_max_tilt: float = 2.0, rock_min_pixels: int = 3,
                  tilt_range: float = 6.0, obstacle_range: float = 4.0,
-                 near_range: float = 5.0) -> None:
+                 near_range: float = 5.0, projection=None) -> None:
         self.size = size
         self.max_range = max_range
         self.max_tilt = max_tilt
@@ -140,6 +148,10 @@ class EvidenceGrid:
         self.rock_min_pixels = rock_min_pixels
         self.tilt_range = tilt_range
         self.obstacle_range = obstacle_range
+        self.near_range = near_range
+        # Where the top-down pixels lie on the ground: the Unity camera's true geometry, for the
+        # body's attitude (explorer.ground), not the standard warp's 10 px per metre.
+        self.projection = GroundProjection() if projection is None else projection
         self.nav = np.zeros((size, size), np.float32)
         self.obs = np.zeros((size, size), np.float32)
         self.seen = np.zeros((size, size), np.float32)
@@ -147,17 +159,6 @@ class EvidenceGrid:
         self.rocks = RockCatalog()
         self.frames_used = 0
         self.frames_rejected = 0
-        # Pixels of the top-down view that may vote: in the field of view and in range.
-        in_range = (perception.FOV_MASK > 0) & (perception.GRID_DISTS <= max_range * perception.SCALE)
-        self._pixels = np.flatnonzero(in_range)
-        self._pixel_dists = perception.GRID_DISTS.ravel()[self._pixels] / perception.SCALE
-        # Far obstacle pixels are often floor (darker with distance, or hidden behind a wall):
-        # they weigh (obstacle_range / d)^2 beyond obstacle_range. Far navigable pixels are
-        # rarely wrong and weigh 1.
-        self._near = self._pixel_dists <= near_range
-        self._obs_weight = np.minimum(1.0, (obstacle_range / np.maximum(self._pixel_dists, 1e-3)) ** 2)
-        rock_zone = (perception.FOV_MASK > 0) & (perception.GRID_DISTS <= rock_range * perception.SCALE)
-        self._rock_zone = rock_zone
         self._navigable: np.ndarray | None = None
         self._obstacle: np.ndarray | None = None
 
@@ -170,44 +171,55 @@ class EvidenceGrid:
         Returns whether the frame passed the attitude gate and voted.
         """
         x, y = float(pos[0]), float(pos[1])
+        gx, gy, dist = self.projection.ground(pitch, roll)
+        c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
         if is_level(pitch, roll, self.rock_max_tilt):
-            self._add_rock(x, y, yaw, rock, tick)
+            self._add_rock(x, y, c, s, gx, gy, dist, rock, tick)
         if not is_level(pitch, roll, self.max_tilt):
             self.frames_rejected += 1
             return False
         tilt = max(abs(wrap_degrees(pitch)), abs(wrap_degrees(roll)))
-        reach = self.tilt_range / tilt if tilt > 0 else math.inf
-        if reach < self.max_range:
-            keep = self._pixel_dists <= reach
-            pixels, obs_weight, near = self._pixels[keep], self._obs_weight[keep], self._near[keep]
-        else:
-            pixels, obs_weight, near = self._pixels, self._obs_weight, self._near
-        cells = perception.world_cell_index(x, y, float(yaw)).ravel()[pixels]
+        reach = min(self.max_range, self.tilt_range / tilt if tilt > 0 else math.inf)
+        keep = dist <= reach  # NaN (no ground) compares False
+        wx = x + c * gx[keep] - s * gy[keep]
+        wy = y + s * gx[keep] + c * gy[keep]
+        d = dist[keep]
+        pixels = self.projection.pixels[keep]
+        inside = (wx >= 0) & (wx < self.size) & (wy >= 0) & (wy < self.size)
+        if not inside.all():
+            wx, wy, d, pixels = wx[inside], wy[inside], d[inside], pixels[inside]
+        cells = wy.astype(np.int64) * self.size + wx.astype(np.int64)
+        near = d <= self.near_range
+        # Far obstacle pixels are often floor (darker with distance, or hidden behind a wall):
+        # they weigh (obstacle_range / d)^2 beyond obstacle_range. Far navigable pixels are
+        # rarely wrong and weigh 1.
         n = self.size * self.size
         shape = (self.size, self.size)
         self.seen += np.bincount(cells, minlength=n).reshape(shape)
         self.seen_near += np.bincount(cells[near], minlength=n).reshape(shape)
         nav_px = nav.ravel()[pixels].astype(bool)
         obs_px = obstacles.ravel()[pixels].astype(bool)
+        obs_weight = np.minimum(1.0, (self.obstacle_range / np.maximum(d[obs_px], 1e-3)) ** 2)
         self.nav += np.bincount(cells[nav_px], minlength=n).reshape(shape)
-        self.obs += np.bincount(cells[obs_px], weights=obs_weight[obs_px], minlength=n).reshape(shape)
+        self.obs += np.bincount(cells[obs_px], weights=obs_weight, minlength=n).reshape(shape)
         self.frames_used += 1
         self._navigable = self._obstacle = None
         return True
 
-    def _add_rock(self, x: float, y: float, yaw: float, rock: np.ndarray, tick: int) -> None:
-        mask = (rock > 0) & self._rock_zone
-        count = int(np.count_nonzero(mask))
-        if count < self.rock_min_pixels:
+    def _add_rock(self, x: float, y: float, c: float, s: float, gx: np.ndarray, gy: np.ndarray,
+                  dist: np.ndarray, rock: np.ndarray, tick: int) -> None:
+        in_zone = rock.ravel()[self.projection.pixels].astype(bool) & (dist <= self.rock_range)
+        if int(np.count_nonzero(in_zone)) < self.rock_min_pixels:
             return
-        dists = perception.GRID_DISTS[mask]
-        i = int(np.argmin(dists))
-        gx, gy = perception.GRID_X[mask][i], perception.GRID_Y[mask][i]
+        idx = np.flatnonzero(in_zone)
+        i = idx[int(np.argmin(dist[idx]))]
         # The nearest pixel is the rock's foot; its centre is a little farther (~0.08 m).
-        d = float(dists[i]) / perception.SCALE + 0.08
-        bearing = math.atan2(gy, gx) + math.radians(yaw)
-        wx, wy = x + d * math.cos(bearing), y + d * math.sin(bearing)
-        # The warp's range error grows with distance squared (pitch): weigh by 1 / d^2.
+        d = float(dist[i])
+        k = (d + 0.08) / d if d > 0 else 1.0
+        ox = self.projection.camera_x  # the camera is this far ahead of the logged position
+        fx, fy = ox + (float(gx[i]) - ox) * k, float(gy[i]) * k
+        wx, wy = x + c * fx - s * fy, y + s * fx + c * fy
+        # The ground point's error grows with distance squared (pitch): weigh by 1 / d^2.
         self.rocks.add(wx, wy, tick, weight=1.0 / (0.3 + d) ** 2, distance=d)
 
     # ------------------------------------------------------------------ decisions

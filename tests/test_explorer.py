@@ -9,7 +9,7 @@ import pytest
 from conftest import UDACITY, requires_udacity
 
 import perception
-from explorer import control, mapping, planning, recovery
+from explorer import control, ground, mapping, planning, recovery
 from explorer.autopilot import ExplorerAutopilot, FrameClock
 from explorer.control import PurePursuit
 from supporting_functions import WORLD_SIZE, map_statistics
@@ -23,6 +23,49 @@ def _masks(kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return {"nav": (fov, zero, zero), "obs": (zero, fov, zero)}[kind]
 
 
+def _grid(**options) -> mapping.EvidenceGrid:
+    """An evidence grid with the report's own geometry (10 top-down px per metre from the
+    logged position), so that the cells these tests expect are easy to read."""
+    return mapping.EvidenceGrid(projection=ground.StandardProjection(), **options)
+
+
+def _topdown_pixel(point: tuple[float, float], pitch: float = 0.0, roll: float = 0.0) -> tuple[int, int]:
+    """(row, col) of the top-down pixel that shows rover-frame ground point ``point`` (m from
+    the logged position) with the Unity camera at body ``pitch``/``roll`` (telemetry signs)."""
+    from roversim.camera import UNITY
+
+    u, v = UNITY.with_pose(pitch, -roll).project(np.array([[point[0], point[1], 0.0]]))
+    q = perception.warp_matrix() @ np.array([u[0], v[0], 1.0])
+    return int(round(q[1] / q[2])), int(round(q[0] / q[2]))
+
+
+@pytest.mark.parametrize("pitch, roll", [(0.0, 0.0), (1.0, 0.0), (-1.2, 0.0), (0.0, 1.5), (358.8, 0.7)])
+def test_ground_projection_puts_pixels_where_the_unity_camera_saw_them(pitch, roll):
+    proj = ground.GroundProjection()
+    for point in [(1.5, 0.0), (3.0, 1.0), (5.0, -2.0), (7.0, 2.5)]:
+        row, col = _topdown_pixel(point, pitch, roll)
+        i = np.searchsorted(proj.pixels, row * perception.IMAGE_WIDTH + col)
+        gx, gy, dist = proj.ground(pitch, roll)
+        # one top-down pixel is 0.1 standard m, several true cm far away
+        tol = 0.06 + 0.012 * point[0] ** 2
+        assert abs(gx[i] - point[0]) < tol and abs(gy[i] - point[1]) < tol, (point, gx[i], gy[i])
+        assert dist[i] == pytest.approx(math.hypot(point[0] - proj.camera_x, point[1]), abs=tol)
+
+
+def test_ground_projection_corrects_the_standard_warp():
+    """The standard warp draws a ground point 5 m ahead at about 4 m ([cm] table)."""
+    row, col = _topdown_pixel((5.0, 0.0))
+    assert (perception.IMAGE_HEIGHT - row) / perception.SCALE == pytest.approx(4.0, abs=0.15)
+    row, col = _topdown_pixel((5.5, 0.3))
+    grid = mapping.EvidenceGrid(tilt_range=1e9)
+    nav, obs, rock = _masks("nav")
+    one = np.zeros_like(nav)
+    one[row, col] = 1
+    grid.update((100.0, 100.0), 0.0, 0.0, 0.0, one, obs, rock)
+    ys, xs = np.nonzero(grid.nav)
+    assert list(zip(xs, ys)) == [(105, 100)]
+
+
 def test_level_gate_wraps_0_360():
     assert mapping.is_level(359.7, 0.2, 0.5)
     assert mapping.is_level(0.3, 359.6, 0.5)
@@ -32,7 +75,7 @@ def test_level_gate_wraps_0_360():
 
 
 def test_evidence_grid_votes_and_decides_by_balance():
-    grid = mapping.EvidenceGrid()
+    grid = _grid(nav_ratio=0.6)
     nav, obs, rock = _masks("nav")
     assert grid.update((100.0, 100.0), 0.0, 0.0, 0.0, nav, obs, rock)
     assert grid.navigable[100, 103] and not grid.obstacle[100, 103]
@@ -50,7 +93,7 @@ def test_evidence_grid_votes_and_decides_by_balance():
 
 
 def test_evidence_grid_rejects_tilted_frames():
-    grid = mapping.EvidenceGrid(max_tilt=1.0)
+    grid = _grid(max_tilt=1.0)
     nav, obs, rock = _masks("nav")
     assert not grid.update((100.0, 100.0), 0.0, 1.5, 0.0, nav, obs, rock)
     assert not grid.update((100.0, 100.0), 0.0, 0.0, 358.0, nav, obs, rock)
@@ -59,18 +102,18 @@ def test_evidence_grid_rejects_tilted_frames():
 
 
 def test_evidence_grid_range_gate_and_tilt_range():
-    grid = mapping.EvidenceGrid(max_range=5.0, tilt_range=1e9)
+    grid = _grid(max_range=5.0, tilt_range=1e9)
     nav, obs, rock = _masks("nav")
     grid.update((100.0, 100.0), 0.0, 0.0, 0.0, nav, obs, rock)
     assert grid.navigable[100, 103] and grid.nav[100, 107] == 0  # 7 m ahead: out of range
     # Tilted, the usable range shrinks: tilt_range / tilt = 2 m at 1 degree.
-    grid = mapping.EvidenceGrid(max_range=5.0, tilt_range=2.0, max_tilt=2.0)
+    grid = _grid(max_range=5.0, tilt_range=2.0, max_tilt=2.0)
     grid.update((100.0, 100.0), 0.0, 1.0, 0.0, nav, obs, rock)
     assert grid.nav[100, 101] > 0 and grid.nav[100, 103] == 0
 
 
 def test_far_obstacle_pixels_weigh_less():
-    grid = mapping.EvidenceGrid(obstacle_range=4.0)
+    grid = _grid(obstacle_range=4.0)
     nav, obs, rock = _masks("obs")
     grid.update((100.0, 100.0), 0.0, 0.0, 0.0, nav, obs, rock)
     near, far = grid.obs[100, 102], grid.obs[100, 108]
@@ -78,7 +121,7 @@ def test_far_obstacle_pixels_weigh_less():
 
 
 def test_rocks_from_the_rock_mask_merge_and_write_to_the_worldmap():
-    grid = mapping.EvidenceGrid()
+    grid = _grid()
     nav, obs, _ = _masks("nav")
     rock = np.zeros_like(nav)
     # a rock 3 m ahead, 1 m to the left: rover-frame pixel x = 30, y = 10
@@ -94,6 +137,18 @@ def test_rocks_from_the_rock_mask_merge_and_write_to_the_worldmap():
     grid.write_worldmap(worldmap)
     assert worldmap[63, 48:50, 1].max() == 255 and worldmap[:, :, 2].max() == 255
     assert worldmap[:, :, 2].dtype == np.float32
+
+
+def test_rocks_are_placed_with_the_true_camera_geometry():
+    grid = mapping.EvidenceGrid()
+    nav, obs, _ = _masks("nav")
+    rock = np.zeros_like(nav)
+    row, col = _topdown_pixel((4.0, 1.0), pitch=0.6)  # the rock's foot, 4 m ahead, 1 m left
+    rock[row - 1:row + 1, col - 1:col + 2] = 1
+    for tick in range(2):
+        grid.update((50.0, 60.0), 90.0, 0.6, 0.0, nav, obs, rock, tick)
+    r = grid.rocks.rocks[0]
+    assert abs(r.x - 49.0) < 0.3 and abs(r.y - 64.1) < 0.3  # yaw 90: forward +y, left -x
 
 
 @requires_udacity
