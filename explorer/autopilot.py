@@ -30,6 +30,7 @@ import math
 import time
 
 import numpy as np
+from scipy import ndimage
 
 from rover_drive import Autopilot
 from supporting_functions import RoverState
@@ -97,6 +98,7 @@ class ExplorerAutopilot(Autopilot):
     final_approach: float = 2.2
     unreachable_patience: int = 8
     turn_weight: float = 10.0
+    min_frontier: int = 3
     measure_work: bool = True
 
     def __post_init__(self) -> None:
@@ -448,9 +450,10 @@ class ExplorerAutopilot(Autopilot):
                 self.mode = "explore"
 
         cells = frontier_cells(grid.free, self.grid.known()) & ~self.exhausted
-        fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight)
+        fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
+                                   min_size=self.min_frontier)
         self.frontiers_left = len(fronts)
-        if not fronts and cells.any() and self.unreachable_plans < self.unreachable_patience:
+        if not fronts and self._has_frontier(cells) and self.unreachable_plans < self.unreachable_patience:
             # Frontiers exist but none is reachable from here: often a tight spot (against a
             # wall, beside a rock); back off a little and try again before concluding.
             self.unreachable_plans += 1
@@ -483,6 +486,14 @@ class ExplorerAutopilot(Autopilot):
                                                chosen.goal[1] - self.goal[1]) > 3.0:
                 self.goal_since = tick
         self._set_path(chosen.goal, tick)
+
+    def _has_frontier(self, cells: np.ndarray) -> bool:
+        """Whether ``cells`` hold a frontier cluster worth a trip (``min_frontier`` cells or
+        more), reachable or not."""
+        if not cells.any():
+            return False
+        labels, n = ndimage.label(cells, structure=np.ones((3, 3), bool))
+        return bool(n) and int(np.bincount(labels.ravel())[1:].max()) >= self.min_frontier
 
     def _set_path(self, goal: tuple[int, int] | None, tick: int) -> None:
         self.goal = goal

@@ -77,9 +77,11 @@ class PurePursuit:
     min_lookahead: float = 1.6
     lookahead_gain: float = 0.6
     max_lookahead: float = 4.0
-    max_speed: float = 3.0
-    max_lateral_accel: float = 1.5
-    decel: float = 0.7  # m/s^2 planned for braking ahead of stops and turns
+    max_speed: float = 4.0
+    max_lateral_accel: float = 2.5
+    decel: float = 1.2  # m/s^2 planned for braking ahead of stops and turns (brake 1 gives 3.6)
+    wall_speed: float = 1.8  # m/s at 1 m of clearance ...
+    wall_speed_gain: float = 1.2  # ... plus this per metre of clearance beyond 1 m
     turn_in_place_angle: float = 55.0  # deg
     turn_done_angle: float = 20.0  # deg: resume driving once the point is this close to the nose
     throttle_max: float = 1.0
@@ -135,7 +137,7 @@ class PurePursuit:
         v = self.max_speed
         if abs(kappa) > 1e-6:
             v = min(v, math.sqrt(self.max_lateral_accel / abs(kappa)))
-        v = min(v, 1.2 + 0.8 * max(0.0, clearance - 1.0))
+        v = min(v, self.wall_speed + self.wall_speed_gain * max(0.0, clearance - 1.0))
         v = min(v, math.sqrt(2.0 * self.decel * max(0.0, stop_distance)) + 0.2)
         dist, change = turn
         if change > 50.0:  # a sharp turn: arrive slowly

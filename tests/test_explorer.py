@@ -258,7 +258,7 @@ def test_pure_pursuit_brakes_before_the_end_of_the_path():
     far = pp.target_speed(0.0, 5.0, 20.0, (math.inf, 0.0))
     near = pp.target_speed(0.0, 5.0, 0.5, (math.inf, 0.0))
     turn = pp.target_speed(0.0, 5.0, 20.0, (1.0, 90.0))
-    assert far > turn and far > near and near < 1.2
+    assert far > turn and far > near and near <= math.sqrt(2 * pp.decel * 0.5) + 0.2 + 1e-9
     cmd = pp.command((5.0, 0.0, 0.0), 2.5, path)
     assert cmd.brake > 0 and cmd.throttle == 0
 
