@@ -99,6 +99,8 @@ class ExplorerAutopilot(Autopilot):
     unreachable_patience: int = 8
     turn_weight: float = 10.0
     min_frontier: int = 3
+    stale_after: float = 60.0
+    stale_gain: float = 0.01
     measure_work: bool = True
 
     def __post_init__(self) -> None:
@@ -126,6 +128,7 @@ class ExplorerAutopilot(Autopilot):
         self.frontiers_left = 0
         self.unreachable_plans = 0
         self.frontiers_exhausted = False
+        self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
         self.go_home_reason: str | None = None
         self.completed_at: float | None = None
         self.stuck_ticks = 0
@@ -449,6 +452,11 @@ class ExplorerAutopilot(Autopilot):
                     self._abandon_rock("no path")
                 self.mode = "explore"
 
+        if self._exploring_stale(tick):
+            self.frontiers_exhausted = True
+            self._go_home(f"all samples collected, map unchanged for {self.stale_after:.0f} s")
+            self._plan(tick, pose)
+            return
         cells = frontier_cells(grid.free, self.grid.known()) & ~self.exhausted
         fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
                                    min_size=self.min_frontier)
@@ -486,6 +494,14 @@ class ExplorerAutopilot(Autopilot):
                                                chosen.goal[1] - self.goal[1]) > 3.0:
                 self.goal_since = tick
         self._set_path(chosen.goal, tick)
+
+    def _exploring_stale(self, tick: int) -> bool:
+        """Whether every sample is in and the navigable map grew by less than ``stale_gain``
+        over the last ``stale_after`` s."""
+        count = int(np.count_nonzero(self.grid.navigable))
+        if self._gain_ref is None or count >= self._gain_ref[1] * (1.0 + self.stale_gain):
+            self._gain_ref = (tick, count)
+        return self.rover.sample_count == 0 and tick - self._gain_ref[0] > self.stale_after * self.fps
 
     def _has_frontier(self, cells: np.ndarray) -> bool:
         """Whether ``cells`` hold a frontier cluster worth a trip (``min_frontier`` cells or

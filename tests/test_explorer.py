@@ -394,6 +394,33 @@ def test_goes_home_when_no_frontier_is_left_and_completes_there():
     assert summary["completed"] and summary["returned_home"] and summary["distance_to_start"] < 3
 
 
+def test_goes_home_when_exploring_no_longer_grows_the_map_and_every_sample_is_in():
+    def room(samples_left: int) -> ExplorerAutopilot:
+        pilot = _pilot(stale_after=20.0, stale_gain=0.01, fps=30.0)
+        pilot.rover.sample_count = samples_left
+        pilot.grid.nav[5:16, 5:14] = 1000
+        pilot.grid.seen_near[:, :] = 1000
+        pilot.grid.seen_near[5:16, 14:18] = 0  # a frontier east of the room stays
+        pilot.grid._navigable = pilot.grid._obstacle = None
+        return pilot
+
+    pilot = room(0)
+    pilot._plan(5, (10.5, 10.5, 0.0))
+    assert pilot.mode == "explore"
+    pilot.grid.nav[5:16, 14] = 1000  # 11 new cells of 99: the map grew by more than 1 %
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    pilot._plan(5 + 15 * 30, (10.5, 10.5, 0.0))
+    pilot._plan(5 + 30 * 30, (10.5, 10.5, 0.0))  # 15 s since that gain: still exploring
+    assert pilot.mode == "explore"
+    pilot._plan(5 + 36 * 30, (10.5, 10.5, 0.0))  # 21 s without 1 % more map
+    assert pilot.mode == "home" and "unchanged" in pilot.go_home_reason
+    # With a sample still out there the rover keeps exploring (to find it).
+    pilot = room(1)
+    for t in (5, 5 + 30 * 30, 5 + 60 * 30):
+        pilot._plan(t, (10.5, 10.5, 0.0))
+    assert pilot.mode == "explore"
+
+
 def test_goes_home_at_the_time_budget():
     pilot = _pilot(time_budget=10.0, fps=30.0)
     pilot.clock.tick = 301
