@@ -38,6 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "default: the project's generated world (World.default())")
     p.add_argument("--spawn-points", type=Path, default=None,
                    help="JSON list of [x, y] sample spawn points for --world (default: derived from the map)")
+    p.add_argument("--start", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                   help="start position in metres for --world (default: Udacity's real start on its "
+                   "map, else the most open cell near the centre of the navigable area)")
     p.add_argument("--seed", type=int, default=None,
                    help="seed for the sample placement and the random start yaw (default: random)")
     p.add_argument("--yaw", type=float, default=None,
@@ -85,11 +88,13 @@ def main(argv: list[str] | None = None) -> int:
     from .world import World
 
     if args.world is not None:
-        world = World.from_map_bw(args.world, args.spawn_points, seed=args.seed or 0)
+        start = None if args.start is None else tuple(args.start)
+        world = World.from_map_bw(args.world, args.spawn_points, seed=args.seed or 0, start_pos=start)
     else:
         world = _cached("world", ("default",), World.default)  # generated: ~0.1 s
-        if args.spawn_points is not None:
-            logger.warning("--spawn-points is only used with --world")
+        for given, flag in ((args.spawn_points, "--spawn-points"), (args.start, "--start")):
+            if given is not None:
+                logger.warning("%s is only used with --world", flag)
     sim = RoverSim(world, fps=args.fps, locale=args.locale, separator=args.separator)
     sim.reset(seed=args.seed, yaw=args.yaw)
     start = (sim.dynamics.x, sim.dynamics.y)

@@ -122,14 +122,15 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
 # Worlds and one mission
 # --------------------------------------------------------------------------- #
 def build_world(world: Path | None = None, spawn_points: Path | None = None, seed: int = 0,
-                generate: int | None = None):
+                generate: int | None = None, start: tuple[float, float] | None = None):
     """The world as ``python -m roversim`` builds it: ``World.from_map_bw(world, spawn_points,
-    seed=seed)`` for a map file, ``World.generate(generate)`` for a generated seed, else
-    ``World.default()``."""
+    seed=seed, start_pos=start)`` for a map file, ``World.generate(generate)`` for a generated
+    seed, else ``World.default()``. ``start`` (x, y m) is only used with a map file."""
     from .world import World
 
     if world is not None:
-        return World.from_map_bw(world, spawn_points, seed=seed or 0)
+        return World.from_map_bw(world, spawn_points, seed=seed or 0,
+                                 start_pos=None if start is None else tuple(start))
     if generate is not None:
         return World.generate(generate)
     return World.default()
@@ -145,13 +146,14 @@ def ground_truth_of(world) -> np.ndarray:
 def mission(autopilot: str = "explorer", seed: int = 0, duration: float = 900.0,
             world: Path | None = None, spawn_points: Path | None = None,
             generate: int | None = None, chains: int = CHAINS, fps: float = 30.0,
-            n_samples: int | None = None, options: dict | None = None) -> dict:
+            n_samples: int | None = None, options: dict | None = None,
+            start: tuple[float, float] | None = None) -> dict:
     """Build the world and the autopilot, run one mission, return its report."""
     from rover_drive import autopilot_class
 
     from .simulator import RoverSim
 
-    w = build_world(world, spawn_points, seed, generate)
+    w = build_world(world, spawn_points, seed, generate, start)
     kwargs = {} if n_samples is None else {"n_samples": n_samples}
     sim = RoverSim(w, fps=fps, **kwargs)
     sim.reset(seed=seed)
@@ -172,7 +174,7 @@ def _mission_kwargs(args: argparse.Namespace, seed: int) -> dict:
         options["time_budget"] = args.time_budget
     return dict(autopilot=args.autopilot, seed=seed, duration=args.duration, world=args.world,
                 spawn_points=args.spawn_points, generate=args.generate, chains=args.chains,
-                fps=args.fps, n_samples=args.samples, options=options)
+                fps=args.fps, n_samples=args.samples, options=options, start=args.start)
 
 
 def _run(kwargs: dict) -> dict:
@@ -238,6 +240,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=900.0, help="simulated seconds at most (default %(default)s)")
     p.add_argument("--world", type=Path, default=None, help="map_bw.png of the world (default: World.default())")
     p.add_argument("--spawn-points", type=Path, default=None, help="JSON [[x, y], ...] for --world")
+    p.add_argument("--start", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                   help="start position (m) for --world (default: the map's real or most open one)")
     p.add_argument("--generate", type=int, default=None, help="drive World.generate(N) instead")
     p.add_argument("--samples", type=int, default=None, help="number of samples (default 6)")
     p.add_argument("--chains", type=int, default=CHAINS, help="telemetries per frame (default %(default)s)")

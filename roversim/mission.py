@@ -61,6 +61,8 @@ def sim_command(port: int, args: argparse.Namespace, report_path: Path) -> list[
                         ("--yaw", args.yaw), ("--record", args.record)):
         if value is not None:
             cmd += [flag, str(value)]
+    if args.start is not None:
+        cmd += ["--start", *(str(v) for v in args.start)]
     if args.verbose:
         cmd.append("-v")
     return cmd
@@ -177,7 +179,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
 
     output = Path(args.snapshots or DEFAULT_OUTPUT)
     output.mkdir(parents=True, exist_ok=True)
-    world = build_world(args.world, args.spawn_points, seed=args.seed)  # as python -m roversim
+    world = build_world(args.world, args.spawn_points, seed=args.seed, start=args.start)  # as python -m roversim
     sim = RoverSim(world, fps=args.fps)
     sim.reset(seed=args.seed, yaw=args.yaw)
     start = (sim.dynamics.x, sim.dynamics.y)
@@ -453,6 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "project's generated world, calibration_images/map_bw.png)")
     sim.add_argument("--spawn-points", type=Path, default=None,
                      help="JSON list of [x, y] rock spawn points (default: the world's own)")
+    sim.add_argument("--start", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                     help="start position in metres for --world (default: Udacity's real start "
+                          "on its map, else the most open cell near the centre)")
     sim.add_argument("--seed", type=int, default=0,
                      help="seed of the samples and start yaw (default: %(default)s)")
     sim.add_argument("--yaw", type=float, default=None,

@@ -224,6 +224,11 @@ class World:
         is_udacity = hashlib.sha1(np.packbits(nav).tobytes()).hexdigest() == _UDACITY_MAP_SHA1
         if start_pos is None:
             start_pos = UDACITY_START_POS if is_udacity else cls._pick_start(nav, _centroid(nav))
+        else:
+            sx, sy = (float(v) for v in start_pos)
+            if not (0 <= sx < cls.SIZE and 0 <= sy < cls.SIZE and nav[int(sy), int(sx)]):
+                raise ValueError(f"{path}: start ({sx:g}, {sy:g}) is not on a navigable cell")
+            start_pos = (sx, sy)
         if spawn_points_path is not None:
             spawn = np.asarray(json.loads(Path(spawn_points_path).read_text()), dtype=float).reshape(-1, 2)
         else:

@@ -133,6 +133,24 @@ def test_queries_and_map_roundtrip(tmp_path: Path, worlds: dict[int, World]) -> 
     assert loaded.navigable_area == w.navigable_area
     assert loaded.is_navigable(*loaded.start_pos)
     assert len(loaded.spawn_points) >= 25
+    # A map with its own start: given in metres, checked against the map.
+    own = World.from_map_bw(path, start_pos=(x + 0.25, y))
+    assert own.start_pos == (x + 0.25, y)
+    with pytest.raises(ValueError, match="not on a navigable cell"):
+        World.from_map_bw(path, start_pos=(0.5, 0.5))
+
+
+def test_mission_start_option_reaches_the_simulator(tmp_path: Path, worlds: dict[int, World]) -> None:
+    from roversim import mission
+    from roversim.inprocess import build_world
+
+    path = tmp_path / "map_bw.png"
+    worlds[0].save_map_bw(path)
+    x, y = worlds[0].start_pos
+    args = mission.build_parser().parse_args(["--world", str(path), "--start", str(x + 0.5), str(y)])
+    cmd = mission.sim_command(4567, args, tmp_path / "report.json")
+    assert cmd[cmd.index("--start") + 1:cmd.index("--start") + 3] == [str(x + 0.5), str(y)]
+    assert build_world(path, start=tuple(args.start)).start_pos == (x + 0.5, y)
 
 
 def test_from_real_map() -> None:
