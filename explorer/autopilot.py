@@ -101,6 +101,7 @@ class ExplorerAutopilot(Autopilot):
     min_frontier: int = 3
     stale_after: float = 60.0
     stale_gain: float = 0.01
+    stale_frontier: int = 10
     measure_work: bool = True
 
     def __post_init__(self) -> None:
@@ -452,14 +453,14 @@ class ExplorerAutopilot(Autopilot):
                     self._abandon_rock("no path")
                 self.mode = "explore"
 
-        if self._exploring_stale(tick):
+        cells = frontier_cells(grid.free, self.grid.known()) & ~self.exhausted
+        fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
+                                   min_size=self.min_frontier)
+        if self._exploring_stale(tick, fronts):
             self.frontiers_exhausted = True
             self._go_home(f"all samples collected, map unchanged for {self.stale_after:.0f} s")
             self._plan(tick, pose)
             return
-        cells = frontier_cells(grid.free, self.grid.known()) & ~self.exhausted
-        fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
-                                   min_size=self.min_frontier)
         self.frontiers_left = len(fronts)
         if not fronts and self._has_frontier(cells) and self.unreachable_plans < self.unreachable_patience:
             # Frontiers exist but none is reachable from here: often a tight spot (against a
@@ -495,13 +496,19 @@ class ExplorerAutopilot(Autopilot):
                 self.goal_since = tick
         self._set_path(chosen.goal, tick)
 
-    def _exploring_stale(self, tick: int) -> bool:
-        """Whether every sample is in and the navigable map grew by less than ``stale_gain``
-        over the last ``stale_after`` s."""
+    def _exploring_stale(self, tick: int, fronts: list) -> bool:
+        """Whether exploring no longer pays: every sample is in, only small frontier clusters
+        (under ``stale_frontier`` cells) are left, and the navigable map grew by less than
+        ``stale_gain`` over the last ``stale_after`` s of that (the clock restarts while samples
+        remain, so the time spent fetching the last one does not count)."""
         count = int(np.count_nonzero(self.grid.navigable))
-        if self._gain_ref is None or count >= self._gain_ref[1] * (1.0 + self.stale_gain):
+        if self._gain_ref is None or self.rover.sample_count > 0 or \
+                count >= self._gain_ref[1] * (1.0 + self.stale_gain):
             self._gain_ref = (tick, count)
-        return self.rover.sample_count == 0 and tick - self._gain_ref[0] > self.stale_after * self.fps
+            return False
+        if any(f.size >= self.stale_frontier for f in fronts):
+            return False
+        return tick - self._gain_ref[0] > self.stale_after * self.fps
 
     def _has_frontier(self, cells: np.ndarray) -> bool:
         """Whether ``cells`` hold a frontier cluster worth a trip (``min_frontier`` cells or

@@ -29,6 +29,7 @@ from typing import ClassVar
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 log = logging.getLogger(__name__)
 
@@ -153,7 +154,8 @@ class World:
         The 1 m staircase of ``nav`` is rounded (Gaussian blur of ``smooth`` m), then grown by
         ``grow`` m into black cells (the real floor reaches up to 0.8 m into them: 13 % of the
         logged test_dataset poses are there; boulders keep their size), plus a disc of
-        ``spawn_clear`` m around every spawn point (samples lie up to 2 px into black cells).
+        ``spawn_clear`` m around every spawn point (samples lie up to 2 px into black cells),
+        joined to the nearest floor by a channel as wide where the grown floor does not reach it.
         ``d_floor`` is each cell's distance (m) from the rounded floor before growing. Both the
         renderer (what the camera sees) and the dynamics (what the rover collides with) use it,
         so the rover is stopped where it sees a wall. Cached; read-only arrays.
@@ -165,9 +167,21 @@ class World:
         rocks = cv2.resize(self.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
         nav |= (d_floor <= grow) & ~rocks
         spots = np.zeros((s, s), np.uint8)
+        near = None
         for sx, sy in self.spawn_points:
-            cv2.circle(spots, (int(sx * fine), int(sy * fine)), int(spawn_clear * fine), 1, -1)
-        nav |= spots > 0
+            centre = (int(sx * fine), int(sy * fine))
+            cv2.circle(spots, centre, int(spawn_clear * fine), 1, -1)
+            if not (0 <= centre[0] < s and 0 <= centre[1] < s) or \
+                    d_floor[centre[1], centre[0]] <= grow + spawn_clear:
+                continue
+            # Deeper in a black area than the grown floor reaches (Udacity's (109.0, 102.0) is
+            # 1.8 m in): the real terrain has floor there (Unity samples are always reachable), so
+            # a floor channel of the same width joins the spot to the nearest floor.
+            if near is None:
+                _, near = ndimage.distance_transform_edt(~nav, return_indices=True)
+            ny, nx = near[0][centre[1], centre[0]], near[1][centre[1], centre[0]]
+            cv2.line(spots, centre, (int(nx), int(ny)), 1, thickness=max(1, int(2 * spawn_clear * fine)))
+        nav |= (spots > 0) & ~rocks
         nav.setflags(write=False)
         d_floor.setflags(write=False)
         return nav, d_floor

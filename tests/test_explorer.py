@@ -395,27 +395,41 @@ def test_goes_home_when_no_frontier_is_left_and_completes_there():
 
 
 def test_goes_home_when_exploring_no_longer_grows_the_map_and_every_sample_is_in():
-    def room(samples_left: int) -> ExplorerAutopilot:
-        pilot = _pilot(stale_after=20.0, stale_gain=0.01, fps=30.0)
+    def room(samples_left: int, nook_rows: int = 2) -> ExplorerAutopilot:
+        pilot = _pilot(stale_after=20.0, stale_gain=0.01, stale_frontier=10, fps=30.0)
         pilot.rover.sample_count = samples_left
         pilot.grid.nav[5:16, 5:14] = 1000
         pilot.grid.seen_near[:, :] = 1000
-        pilot.grid.seen_near[5:16, 14:18] = 0  # a frontier east of the room stays
+        pilot.grid.seen_near[5:5 + nook_rows, 14:18] = 0  # a nook east of the room stays unseen
         pilot.grid._navigable = pilot.grid._obstacle = None
         return pilot
 
+    def grow(pilot):
+        pilot.grid.nav[4, 5:14] = 1000  # 9 new cells of 99: the map grew by more than 1 %
+        pilot.grid._navigable = pilot.grid._obstacle = None
+
     pilot = room(0)
     pilot._plan(5, (10.5, 10.5, 0.0))
-    assert pilot.mode == "explore"
-    pilot.grid.nav[5:16, 14] = 1000  # 11 new cells of 99: the map grew by more than 1 %
-    pilot.grid._navigable = pilot.grid._obstacle = None
+    assert pilot.mode == "explore" and pilot.goal is not None
+    grow(pilot)
     pilot._plan(5 + 15 * 30, (10.5, 10.5, 0.0))
     pilot._plan(5 + 30 * 30, (10.5, 10.5, 0.0))  # 15 s since that gain: still exploring
     assert pilot.mode == "explore"
     pilot._plan(5 + 36 * 30, (10.5, 10.5, 0.0))  # 21 s without 1 % more map
     assert pilot.mode == "home" and "unchanged" in pilot.go_home_reason
-    # With a sample still out there the rover keeps exploring (to find it).
+    # A sample still out there: the rover keeps exploring (to find it), and the time spent
+    # fetching it does not count once it is in.
     pilot = room(1)
+    for t in (5, 5 + 30 * 30, 5 + 60 * 30):
+        pilot._plan(t, (10.5, 10.5, 0.0))
+    assert pilot.mode == "explore"
+    pilot.rover.sample_count = 0
+    pilot._plan(5 + 61 * 30, (10.5, 10.5, 0.0))
+    assert pilot.mode == "explore"
+    pilot._plan(5 + 82 * 30, (10.5, 10.5, 0.0))
+    assert pilot.mode == "home"
+    # A large frontier left (a whole unseen side of the room): keep exploring.
+    pilot = room(0, nook_rows=11)
     for t in (5, 5 + 30 * 30, 5 + 60 * 30):
         pilot._plan(t, (10.5, 10.5, 0.0))
     assert pilot.mode == "explore"

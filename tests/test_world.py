@@ -182,3 +182,27 @@ def test_committed_ground_truth_is_the_default_world():
     committed = cv2.imread(str(Path(__file__).resolve().parents[1] / "calibration_images" / "map_bw.png"),
                            cv2.IMREAD_GRAYSCALE)
     assert np.array_equal(committed, World.default().map_bw())
+
+
+def test_spawn_points_deep_in_black_cells_are_joined_to_the_floor(tmp_path: Path) -> None:
+    """Unity's samples are always on reachable floor; the map can put one metres into a wall
+    (Udacity's (109.0, 102.0) is 1.8 m in). Such a spot gets a channel to the nearest floor, in
+    what the camera sees and what the rover collides with (``fine_floor``)."""
+    from scipy import ndimage
+
+    from roversim.camera import Renderer
+
+    img = np.zeros((World.SIZE, World.SIZE), np.uint8)
+    img[60:140, 60:100] = 255  # a room; its east wall is 40 m thick
+    path, spawn = tmp_path / "map_bw.png", tmp_path / "spawn.json"
+    cv2.imwrite(str(path), img)
+    spawn.write_text(json.dumps([[104.0, 100.0], [100.5, 80.0]]))  # 4 m into the wall; at its foot
+    world = World.from_map_bw(path, spawn, start_pos=(80.0, 100.0))
+    fine = 10
+    floor, _ = world.fine_floor(fine, Renderer.OUTLINE_SMOOTH, Renderer.FLOOR_GROW, Renderer.SPAWN_CLEAR)
+    labels, _ = ndimage.label(floor)
+    room = labels[100 * fine, 80 * fine]
+    assert labels[100 * fine, 104 * fine] == room  # joined to the room's floor
+    width = floor[95 * fine:105 * fine, 102 * fine].sum() / fine  # the channel, 2 m from the room
+    assert 2 * Renderer.SPAWN_CLEAR - 0.2 <= width <= 2 * Renderer.SPAWN_CLEAR + 0.2
+    assert not floor[110 * fine, 104 * fine]  # the rest of the wall stays a wall
