@@ -102,6 +102,8 @@ class ExplorerAutopilot(Autopilot):
     stale_after: float = 60.0
     stale_gain: float = 0.01
     stale_frontier: int = 10
+    search_seen: float = 50.0
+    rock_reach: float = 5.0
     measure_work: bool = True
 
     def __post_init__(self) -> None:
@@ -129,6 +131,7 @@ class ExplorerAutopilot(Autopilot):
         self.frontiers_left = 0
         self.unreachable_plans = 0
         self.frontiers_exhausted = False
+        self.searching = False  # looking for missing samples along the wall feet
         self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
         self.go_home_reason: str | None = None
         self.completed_at: float | None = None
@@ -191,6 +194,7 @@ class ExplorerAutopilot(Autopilot):
             "distance_to_start": None if d is None else round(d, 2),
             "sim_time": round(self.sim_time, 2),
             "go_home_reason": self.go_home_reason,
+            "searched": self.searching or (self.go_home_reason or "").endswith("searched"),
             "rocks_seen": len(self.grid.rocks.rocks),
             "rocks_abandoned": sum(r.state == "abandoned" for r in self.grid.rocks.rocks),
             "recoveries": self.recoveries,
@@ -401,7 +405,7 @@ class ExplorerAutopilot(Autopilot):
                 self._abandon_rock("stuck")
             elif self.mode == "explore" and self.goal is not None:
                 self._exhaust(self.goal, 3.0)
-            self.recovery.level = 0  # start the ladder again after giving up
+            self.recovery.restart()  # the ladder again after giving up, other side next
         return self.recovery.command(tick) or Command()
 
     # ------------------------------------------------------------------ planning
@@ -416,13 +420,27 @@ class ExplorerAutopilot(Autopilot):
         y0, y1, x0, x1 = max(ry - 1, 0), ry + 2, max(rx - 1, 0), rx + 2
         navigable[y0:y1, x0:x1] |= ~self.grid.obstacle[y0:y1, x0:x1]
         grid = cost_grid(navigable, blocked, force_free=(rx, ry))
-        self._grid_costs = grid
         costs = self.planner.plan(grid, (rx, ry))
+        if np.count_nonzero(np.isfinite(costs)) < 10:
+            # Walled in on the map (the rover cut a corner onto cells decided obstacle): where
+            # it stands is passable in fact, so free the cells around it.
+            y0, y1, x0, x1 = max(ry - 2, 0), ry + 3, max(rx - 2, 0), rx + 3
+            navigable[y0:y1, x0:x1] = True
+            grid = cost_grid(navigable, blocked, force_free=(rx, ry))
+            costs = self.planner.plan(grid, (rx, ry))
+        self._grid_costs = grid
 
         if self.mode == "home":
             sx, sy = int(self.start_pose[0]), int(self.start_pose[1])
             goal = (sx, sy) if np.isfinite(costs[sy, sx]) else \
                 self.planner.best_cell_near(self.start_pose[0], self.start_pose[1], 3.0, grid.free)
+            if goal is None and blocked.any():
+                # No way home: the cells marked blocked while getting unstuck may seal it off.
+                self.blocked_until[:] = -1
+                self._plan(tick, pose)
+                return
+            if goal is None:  # as close to the start as the map allows, then straight on
+                goal = self._reachable_cell_nearest(costs, self.start_pose[:2], (rx, ry))
             self._set_path(goal, tick)
             if self.path is not None:  # end exactly at the start point
                 self.path = np.vstack([self.path, [self.start_pose[:2]]])
@@ -432,7 +450,14 @@ class ExplorerAutopilot(Autopilot):
         if self.mode in ("explore", "approach"):
             best, best_cost, best_cell = None, math.inf, None
             for rock in self.grid.rocks.pending():
-                cell = self.planner.best_cell_near(rock.x, rock.y, 2.5, grid.free)
+                # The nearest reachable free cell, within 2.5 m, else within rock_reach m with a
+                # clear line to the rock (a rock in a nook: the path ends straight at it), else,
+                # once only the search is left, any within rock_reach m.
+                cell = self.planner.best_cell_near(rock.x, rock.y, 2.5, grid.free) or \
+                    self.planner.best_cell_near(rock.x, rock.y, self.rock_reach, grid.free,
+                                                sight=self.grid.obstacle | blocked, sight_slack=2.0)
+                if cell is None and self.searching:  # the last resort: straight in from nearby
+                    cell = self.planner.best_cell_near(rock.x, rock.y, self.rock_reach, grid.free)
                 if cell is None:
                     continue
                 c = self.planner.cost_to(cell)
@@ -477,9 +502,19 @@ class ExplorerAutopilot(Autopilot):
                     r.state = "pending"
                 self.path = None
                 return
+            if self.rover.sample_count > 0:
+                # The map is done but samples are missing: they sit at wall feet the camera has
+                # not looked at from close (a nook, behind a boulder). Visit those next.
+                fronts = frontier_clusters(self._search_cells(grid), costs, pose=pose,
+                                           turn_weight=self.turn_weight)
+                if fronts and not self.searching:
+                    log.info("%s: map explored at %.1f s, %d sample(s) missing: searching the "
+                             "wall feet", self.name, self.sim_time, self.rover.sample_count)
+                self.searching = bool(fronts)
+        if not fronts:
             self.frontiers_exhausted = True
             self._go_home("all samples collected, no frontier left" if self.rover.sample_count == 0
-                          else "no frontier left")
+                          else "no frontier left, searched")
             self._plan(tick, pose)
             return
         chosen = fronts[0]
@@ -509,6 +544,26 @@ class ExplorerAutopilot(Autopilot):
         if any(f.size >= self.stale_frontier for f in fronts):
             return False
         return tick - self._gain_ref[0] > self.stale_after * self.fps
+
+    @staticmethod
+    def _reachable_cell_nearest(costs: np.ndarray, point, own: tuple[int, int]) -> tuple[int, int] | None:
+        """The reachable cell (finite ``costs``) closest to world ``point`` (m), or None when
+        that is the rover's own cell ``own`` (x, y)."""
+        ys, xs = np.nonzero(np.isfinite(costs))
+        if len(xs) == 0:
+            return None
+        i = int(np.argmin(np.hypot(xs + 0.5 - point[0], ys + 0.5 - point[1])))
+        cell = (int(xs[i]), int(ys[i]))
+        return None if cell == own else cell
+
+    def _search_cells(self, grid) -> np.ndarray:
+        """Free cells next to a wall foot (a non-free cell beside a free one) that no level frame
+        has shown from within ``EvidenceGrid.close_range`` m yet, excluding cells given up."""
+        eight = np.ones((3, 3), bool)
+        wall = ~grid.free
+        foot = wall & ndimage.binary_dilation(grid.free, structure=eight) & \
+            (self.grid.seen_close < self.search_seen)
+        return grid.free & ndimage.binary_dilation(foot, structure=eight) & ~self.exhausted
 
     def _has_frontier(self, cells: np.ndarray) -> bool:
         """Whether ``cells`` hold a frontier cluster worth a trip (``min_frontier`` cells or

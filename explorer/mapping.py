@@ -130,14 +130,16 @@ class EvidenceGrid:
     ``max_range``: m, pixels farther from the rover do not vote. ``max_tilt``: deg, the attitude
     gate. ``nav_ratio``: share of the navigable votes among (navigable + obstacle) votes that makes
     a cell navigable. ``min_pixels``: votes needed before a cell is decided either way.
-    ``rock_range``: m, rock pixels farther than this are not used.
+    ``rock_range``: m, rock pixels farther than this are not used. ``seen_near`` / ``seen_close``
+    count the pixels from within ``near_range`` / ``close_range`` m (what is known closely
+    enough to stop exploring it / to have looked for samples there).
     """
 
     def __init__(self, size: int = WORLD_SIZE, max_range: float = 10.0, max_tilt: float = 2.0,
                  nav_ratio: float = 0.4, min_pixels: float = 20.0, rock_range: float = 7.0,
                  rock_max_tilt: float = 2.0, rock_min_pixels: int = 3,
                  tilt_range: float = 6.0, obstacle_range: float = 4.0,
-                 near_range: float = 5.0, projection=None) -> None:
+                 near_range: float = 5.0, close_range: float = 4.0, projection=None) -> None:
         self.size = size
         self.max_range = max_range
         self.max_tilt = max_tilt
@@ -149,6 +151,7 @@ class EvidenceGrid:
         self.tilt_range = tilt_range
         self.obstacle_range = obstacle_range
         self.near_range = near_range
+        self.close_range = close_range
         # Where the top-down pixels lie on the ground: the Unity camera's true geometry, for the
         # body's attitude (explorer.ground), not the standard warp's 10 px per metre.
         self.projection = GroundProjection() if projection is None else projection
@@ -156,6 +159,7 @@ class EvidenceGrid:
         self.obs = np.zeros((size, size), np.float32)
         self.seen = np.zeros((size, size), np.float32)
         self.seen_near = np.zeros((size, size), np.float32)
+        self.seen_close = np.zeros((size, size), np.float32)
         self.rocks = RockCatalog()
         self.frames_used = 0
         self.frames_rejected = 0
@@ -197,6 +201,7 @@ class EvidenceGrid:
         shape = (self.size, self.size)
         self.seen += np.bincount(cells, minlength=n).reshape(shape)
         self.seen_near += np.bincount(cells[near], minlength=n).reshape(shape)
+        self.seen_close += np.bincount(cells[d <= self.close_range], minlength=n).reshape(shape)
         nav_px = nav.ravel()[pixels].astype(bool)
         obs_px = obstacles.ravel()[pixels].astype(bool)
         obs_weight = np.minimum(1.0, (self.obstacle_range / np.maximum(d[obs_px], 1e-3)) ** 2)

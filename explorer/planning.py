@@ -156,10 +156,16 @@ class PathPlanner:
         rc = np.asarray(self._mcp.traceback((cell[1], cell[0])), float)
         return smooth_path(rc[:, ::-1] + 0.5)
 
-    def best_cell_near(self, x: float, y: float, radius: float,
-                       free: np.ndarray) -> tuple[int, int] | None:
+    def best_cell_near(self, x: float, y: float, radius: float, free: np.ndarray,
+                       sight: np.ndarray | None = None, sight_slack: float = 1.0
+                       ) -> tuple[int, int] | None:
         """The cheapest reachable free cell within ``radius`` m of world point (x, y), with the
-        distance to the point counted too (cost + 2 * distance), or None."""
+        distance to the point counted too (cost + 2 * distance), or None.
+
+        With ``sight`` (bool ``[y, x]``, True = blocks the view, e.g. decided obstacle) only
+        cells with a clear straight line to the point count, up to ``sight_slack`` m short of it
+        (the point's own surroundings may be mixed): the last metres to a rock are driven
+        straight at it."""
         if self.costs is None:
             return None
         r = int(np.ceil(radius))
@@ -171,11 +177,32 @@ class PathPlanner:
         yy, xx = np.mgrid[y0:y1, x0:x1]
         d = np.hypot(xx + 0.5 - x, yy + 0.5 - y)
         score = self.costs[y0:y1, x0:x1] + 2.0 * d
-        score = np.where((d <= radius) & free[y0:y1, x0:x1], score, np.inf)
+        ok = (d <= radius) & free[y0:y1, x0:x1]
+        if sight is not None and ok.any():
+            ok[ok] = line_of_sight(xx[ok] + 0.5, yy[ok] + 0.5, x, y, sight, sight_slack)
+        score = np.where(ok, score, np.inf)
         i = int(np.argmin(score))
         if not np.isfinite(score.flat[i]):
             return None
         return int(xx.flat[i]), int(yy.flat[i])
+
+
+def line_of_sight(xs: np.ndarray, ys: np.ndarray, x: float, y: float, blocks: np.ndarray,
+                  slack: float = 0.0, step: float = 0.25) -> np.ndarray:
+    """bool per start point (``xs``, ``ys``, m): whether the straight line to (x, y) crosses no
+    cell of ``blocks`` (bool ``[y, x]``), sampled every ``step`` m and ignoring its last
+    ``slack`` m."""
+    dx, dy = x - xs, y - ys
+    length = np.hypot(dx, dy)
+    n = int(np.ceil(max(float(length.max(initial=0.0)), step) / step)) + 1
+    t = np.linspace(0.0, 1.0, n)[None, :]
+    keep = t * length[:, None] <= np.maximum(length[:, None] - slack, 0.0)
+    px = (xs[:, None] + t * dx[:, None]).astype(int)
+    py = (ys[:, None] + t * dy[:, None]).astype(int)
+    inside = (px >= 0) & (px < blocks.shape[1]) & (py >= 0) & (py < blocks.shape[0])
+    hit = np.zeros(px.shape, bool)
+    hit[inside] = blocks[py[inside], px[inside]]
+    return ~(hit & keep).any(axis=1)
 
 
 def smooth_path(path: np.ndarray, window: int = 5, passes: int = 2) -> np.ndarray:

@@ -15,8 +15,9 @@ Escalation, one step per detection, each a fixed manoeuvre of a number of ticks:
    and replan (the autopilot does the marking and the replanning);
 4. ``abandon``: as ``mark``, and the autopilot gives up its current goal (rock or frontier).
 
-The level goes back to 0 once the rover has made ``reset_progress`` m of progress from where it
-was first stuck.
+After ``abandon`` the ladder starts again, with the sides swapped on every other pass (a rover
+wedged in a corner may only get out turning the other way). The level goes back to 0 once the
+rover has made ``reset_progress`` m of progress from where it was first stuck.
 
 Time is counted in ticks (distinct simulated frames), never the wall clock.
 """
@@ -85,6 +86,7 @@ class Recovery:
         self.active: Manoeuvre | None = None
         self.stuck_at: tuple[float, float] | None = None
         self.count = 0  # detections so far
+        self.cycle = 0  # passes through the ladder at this spot
         self.history: list[str] = []
 
     def start(self, tick: int, pose: tuple[float, float, float], wanted_steer: float) -> str:
@@ -93,6 +95,8 @@ class Recovery:
             self.stuck_at = (pose[0], pose[1])
         name = STEPS[min(self.level, len(STEPS) - 1)]
         side = 1.0 if wanted_steer >= 0 else -1.0
+        if self.cycle % 2:  # every other pass of the ladder tries the other side (a wedge)
+            side = -side
         if name == "reverse":
             cmd, ticks = Command(-0.6, 0.0, -15.0 * side), self.reverse_ticks
         elif name == "turn":
@@ -104,6 +108,11 @@ class Recovery:
         self.count += 1
         self.history.append(name)
         return name
+
+    def restart(self) -> None:
+        """Back to the first step after a give-up, on the other side next time."""
+        self.level = 0
+        self.cycle += 1
 
     def command(self, tick: int) -> Command | None:
         """The active manoeuvre's command, or None when there is none (or it is over)."""
@@ -119,6 +128,7 @@ class Recovery:
         if self.stuck_at is not None and self.active is None and \
                 math.hypot(pose[0] - self.stuck_at[0], pose[1] - self.stuck_at[1]) >= self.reset_progress:
             self.level = 0
+            self.cycle = 0
             self.stuck_at = None
 
 

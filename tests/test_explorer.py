@@ -222,6 +222,32 @@ def test_frontier_extraction_and_choice():
     assert none == []
 
 
+def test_line_of_sight_and_a_rock_cell_with_a_clear_view():
+    blocks = np.zeros((20, 20), bool)
+    blocks[8:12, 10] = True  # a boulder between (5, 10) and the rock at (14.5, 10.5)
+    ok = planning.line_of_sight(np.array([5.5, 14.5]), np.array([10.5, 5.5]), 14.5, 10.5, blocks)
+    assert list(ok) == [False, True]
+    # the last metre (the rock's own cell) may be mixed
+    blocks[10, 14] = True
+    assert planning.line_of_sight(np.array([14.5]), np.array([5.5]), 14.5, 10.5, blocks, slack=1.0)[0]
+    # A wall just west of the rock: the cheapest cell near it (west of the wall) has no view.
+    blocks = np.zeros((20, 20), bool)
+    blocks[6:15, 12] = True
+    free = ~blocks
+    free[10, 14] = False  # the rock's cell
+    planner = planning.PathPlanner()
+    planner.plan(planning.cost_grid(free), (5, 10))
+
+    def view(cell):
+        return planning.line_of_sight(np.array([cell[0] + 0.5]), np.array([cell[1] + 0.5]),
+                                      14.5, 10.5, blocks, 1.0)[0]
+
+    plain = planner.best_cell_near(14.5, 10.5, 5.0, free)
+    seen = planner.best_cell_near(14.5, 10.5, 5.0, free, sight=blocks, sight_slack=1.0)
+    assert plain[0] < 12 and not view(plain)
+    assert seen is not None and view(seen)
+
+
 def test_path_blocked():
     path = np.array([[1.5, 1.5], [2.5, 1.5], [3.5, 1.5]])
     free = np.ones((4, 5), bool)
@@ -296,8 +322,16 @@ def test_recovery_escalates_reverse_turn_mark_abandon():
         while rec.command(tick) is not None:
             tick += 1
     assert names == ["reverse", "turn", "mark", "abandon"]
+    # After giving up, the ladder starts again with the sides swapped (a wedged rover).
+    rec.restart()
+    assert rec.start(tick, pose, wanted_steer=5.0) == "reverse" and rec.command(tick).steer == 15
+    while rec.command(tick) is not None:
+        tick += 1
+    assert rec.start(tick, pose, wanted_steer=5.0) == "turn" and rec.command(tick).steer == -15
+    while rec.command(tick) is not None:
+        tick += 1
     rec.progress((13.0, 10.0, 0.0))
-    assert rec.level == 0  # progress resets the ladder
+    assert rec.level == 0 and rec.cycle == 0  # progress resets the ladder
 
 
 def test_cells_ahead_are_in_front():
@@ -433,6 +467,50 @@ def test_goes_home_when_exploring_no_longer_grows_the_map_and_every_sample_is_in
     for t in (5, 5 + 30 * 30, 5 + 60 * 30):
         pilot._plan(t, (10.5, 10.5, 0.0))
     assert pilot.mode == "explore"
+
+
+def test_searches_the_wall_feet_for_missing_samples_once_the_map_is_done():
+    pilot = _pilot()
+    pilot.rover.sample_count = 1  # one sample missing, none seen
+    pilot.grid.nav[5:16, 5:16] = 1000  # a fully known room
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.grid.seen_close[:, :] = 1000
+    pilot.grid.seen_close[5:16, 15:17] = 0  # its east wall foot never looked at from close
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    pilot._plan(5, (8.5, 10.5, 0.0))
+    assert pilot.mode == "explore" and pilot.searching and pilot.path is not None
+    assert pilot.goal[0] >= 14  # beside the east wall
+    pilot.grid.seen_close[:, :] = 1000  # looked at: nothing left to search
+    pilot._plan(6, (8.5, 10.5, 0.0))
+    assert pilot.mode == "home" and pilot.go_home_reason == "no frontier left, searched"
+    assert pilot.summary()["searched"]
+
+
+def test_no_way_home_clears_the_blocked_marks_then_gets_as_close_as_the_map_allows():
+    pilot = _pilot()
+    pilot.start_pose = (30.5, 10.5, 0.0)
+    pilot.grid.nav[5:16, 5:16] = 1000  # a room; the start lies 15 m east, beyond its wall
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    pilot.mode = "home"
+    pilot.blocked_until[:, 12] = 10 ** 6  # marks from getting unstuck, sealing the room's east part
+    pilot._plan(5, (8.5, 10.5, 0.0))
+    assert (pilot.blocked_until <= 5).all()  # the marks were cleared
+    assert pilot.path is not None and pilot.goal == (15, 10)  # the room cell nearest the start
+    assert np.allclose(pilot.path[-1], pilot.start_pose[:2])  # and then straight on
+
+
+def test_a_rover_walled_in_on_its_map_frees_the_cells_around_it():
+    pilot = _pilot()
+    pilot.start_pose = (10.5, 10.5, 0.0)
+    pilot.grid.nav[5:16, 5:16] = 1000
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.grid.obs[15:20, 15:20] = 1000  # it cut a corner: it stands on cells decided obstacle
+    pilot.grid.nav[15:20, 15:20] = 0
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    pilot.mode = "home"
+    pilot._plan(5, (17.5, 17.5, 0.0))
+    assert pilot.path is not None and np.allclose(pilot.path[-1], (10.5, 10.5))
 
 
 def test_goes_home_at_the_time_budget():
