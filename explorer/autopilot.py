@@ -37,7 +37,7 @@ from supporting_functions import RoverState
 
 from .control import MAX_STEER, Command, PurePursuit, to_rover_frame
 from .mapping import EvidenceGrid, Rock
-from .planning import PathPlanner, cost_grid, frontier_cells, frontier_clusters
+from .planning import EIGHT, PathPlanner, cost_grid, frontier_cells, frontier_clusters
 from .recovery import Recovery, StuckDetector, cells_ahead
 
 log = logging.getLogger(__name__)
@@ -132,6 +132,7 @@ class ExplorerAutopilot(Autopilot):
         self.unreachable_plans = 0
         self.frontiers_exhausted = False
         self.searching = False  # looking for missing samples along the wall feet
+        self.searched = False  # a search was started at some point
         self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
         self.go_home_reason: str | None = None
         self.completed_at: float | None = None
@@ -194,7 +195,7 @@ class ExplorerAutopilot(Autopilot):
             "distance_to_start": None if d is None else round(d, 2),
             "sim_time": round(self.sim_time, 2),
             "go_home_reason": self.go_home_reason,
-            "searched": self.searching or (self.go_home_reason or "").endswith("searched"),
+            "searched": self.searched,
             "rocks_seen": len(self.grid.rocks.rocks),
             "rocks_abandoned": sum(r.state == "abandoned" for r in self.grid.rocks.rocks),
             "recoveries": self.recoveries,
@@ -511,6 +512,7 @@ class ExplorerAutopilot(Autopilot):
                     log.info("%s: map explored at %.1f s, %d sample(s) missing: searching the "
                              "wall feet", self.name, self.sim_time, self.rover.sample_count)
                 self.searching = bool(fronts)
+                self.searched |= self.searching
         if not fronts:
             self.frontiers_exhausted = True
             self._go_home("all samples collected, no frontier left" if self.rover.sample_count == 0
@@ -559,18 +561,16 @@ class ExplorerAutopilot(Autopilot):
     def _search_cells(self, grid) -> np.ndarray:
         """Free cells next to a wall foot (a non-free cell beside a free one) that no level frame
         has shown from within ``EvidenceGrid.close_range`` m yet, excluding cells given up."""
-        eight = np.ones((3, 3), bool)
-        wall = ~grid.free
-        foot = wall & ndimage.binary_dilation(grid.free, structure=eight) & \
+        foot = ~grid.free & ndimage.binary_dilation(grid.free, structure=EIGHT) & \
             (self.grid.seen_close < self.search_seen)
-        return grid.free & ndimage.binary_dilation(foot, structure=eight) & ~self.exhausted
+        return grid.free & ndimage.binary_dilation(foot, structure=EIGHT) & ~self.exhausted
 
     def _has_frontier(self, cells: np.ndarray) -> bool:
         """Whether ``cells`` hold a frontier cluster worth a trip (``min_frontier`` cells or
         more), reachable or not."""
         if not cells.any():
             return False
-        labels, n = ndimage.label(cells, structure=np.ones((3, 3), bool))
+        labels, n = ndimage.label(cells, structure=EIGHT)
         return bool(n) and int(np.bincount(labels.ravel())[1:].max()) >= self.min_frontier
 
     def _set_path(self, goal: tuple[int, int] | None, tick: int) -> None:

@@ -82,7 +82,7 @@ class GroundProjection:
         """(x, y, distance) of ``pixels``' ground points for body ``pitch``/``roll`` (deg,
         telemetry signs, any wrap): x forward and y left of the logged position (m), distance
         from the camera (m). Read-only arrays; the last attitude's are reused."""
-        key = (wrap(pitch), wrap(roll))
+        key = (wrap_degrees(pitch), wrap_degrees(roll))
         if self._cache is None or self._cache[0] != key:
             out = self._hits(slice(None), *key)
             for a in out:
@@ -107,8 +107,8 @@ class StandardProjection:
         return self._out
 
 
-def wrap(angle: float) -> float:
-    """Degrees wrapped to [-180, 180) (the telemetry's 0..360 attitude)."""
+def wrap_degrees(angle: float) -> float:
+    """An angle in degrees wrapped to [-180, 180) (telemetry pitch/roll are 0..360)."""
     return (float(angle) + 180.0) % 360.0 - 180.0
 
 

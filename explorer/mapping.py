@@ -50,12 +50,7 @@ import numpy as np
 import perception
 from supporting_functions import WORLD_SIZE
 
-from .ground import GroundProjection
-
-
-def wrap_degrees(angle: float) -> float:
-    """An angle in degrees wrapped to [-180, 180) (telemetry pitch/roll are 0..360)."""
-    return (float(angle) + 180.0) % 360.0 - 180.0
+from .ground import GroundProjection, wrap_degrees
 
 
 def is_level(pitch: float, roll: float, max_tilt: float) -> bool:

@@ -84,14 +84,11 @@ def main(argv: list[str] | None = None) -> int:
         return 3
 
     from .client import SimClient
-    from .simulator import RoverSim, _cached
-    from .world import World
+    from .inprocess import build_world
+    from .simulator import RoverSim
 
-    if args.world is not None:
-        start = None if args.start is None else tuple(args.start)
-        world = World.from_map_bw(args.world, args.spawn_points, seed=args.seed or 0, start_pos=start)
-    else:
-        world = _cached("world", ("default",), World.default)  # generated: ~0.1 s
+    world = build_world(args.world, args.spawn_points, seed=args.seed, start=args.start)
+    if args.world is None:
         for given, flag in ((args.spawn_points, "--spawn-points"), (args.start, "--start")):
             if given is not None:
                 logger.warning("%s is only used with --world", flag)

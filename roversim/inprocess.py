@@ -125,7 +125,9 @@ def build_world(world: Path | None = None, spawn_points: Path | None = None, see
                 generate: int | None = None, start: tuple[float, float] | None = None):
     """The world as ``python -m roversim`` builds it: ``World.from_map_bw(world, spawn_points,
     seed=seed, start_pos=start)`` for a map file, ``World.generate(generate)`` for a generated
-    seed, else ``World.default()``. ``start`` (x, y m) is only used with a map file."""
+    seed, else ``World.default()`` (from the set-up cache). ``start`` (x, y m) is only used with
+    a map file."""
+    from .simulator import _cached
     from .world import World
 
     if world is not None:
@@ -133,7 +135,7 @@ def build_world(world: Path | None = None, spawn_points: Path | None = None, see
                                  start_pos=None if start is None else tuple(start))
     if generate is not None:
         return World.generate(generate)
-    return World.default()
+    return _cached("world", ("default",), World.default)  # generated: ~0.1 s
 
 
 def ground_truth_of(world) -> np.ndarray:
