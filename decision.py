@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import numpy as np
 
-import kernels
+from compiled import kernels
 from supporting_functions import RoverState
 
 STUCK_FRAMES = 400  # frames nearly motionless before declaring 'stuck'

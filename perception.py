@@ -34,7 +34,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-import kernels
+from compiled import kernels
 from supporting_functions import RoverState, WORLD_SIZE
 
 log = logging.getLogger(__name__)
@@ -307,6 +307,14 @@ def world_cell_index(xpos: float, ypos: float, yaw: float) -> np.ndarray:
     cells = y_world * WORLD_SIZE + x_world
     cells.setflags(write=False)
     return cells
+
+
+def navigable_cells(image: np.ndarray, xpos: float, ypos: float, yaw: float) -> np.ndarray:
+    """Flat world-map indices (``y * 200 + x``) of the cells this frame maps navigable at the
+    pose (x, y in m, yaw in degrees): ``segment``'s navigable mask through ``world_cell_index``,
+    unique. The reward of ``roversim/Rover-v0`` maps with it (``roversim.gym_env``)."""
+    nav = segment(image)[1].view(bool)
+    return np.unique(world_cell_index(xpos, ypos, yaw)[nav])
 
 
 # Where a segmentation mask can be nonzero: the top-down pixels the warp draws any

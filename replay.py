@@ -30,10 +30,11 @@ import numpy as np
 
 from perception import perception_step, perspect_transform, segment
 from safeguards.ground_truth_check import check_recording, default_ground_truth_path, misfit_message
-from roversim.recording import (VideoWriter, compose_video_frame, iter_recording_images,
+from formats.recording import (VideoWriter, compose_video_frame, iter_recording_images,
                                 read_recording)
+from server.startup import tune_malloc
 from supporting_functions import (DEFAULT_GROUND_TRUTH, RoverState, load_ground_truth,
-                                  map_statistics, map_view, tune_malloc)
+                                  map_statistics, map_view)
 
 log = logging.getLogger("replay")
 

@@ -40,10 +40,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-import rover_drive  # noqa: E402
+import autopilots.base as base  # noqa: E402
+import autopilots.report as report  # noqa: E402
 import supporting_functions as sf  # noqa: E402
-from rover_drive import Autopilot  # noqa: E402
-from roversim.recording import read_recording  # noqa: E402
+from autopilots.report import ReportAutopilot as Autopilot  # noqa: E402
+from server.startup import tune_malloc  # noqa: E402
+from formats.recording import read_recording  # noqa: E402
 
 UDACITY = REPO.parent / "shared" / "udacity"
 
@@ -52,11 +54,11 @@ UDACITY = REPO.parent / "shared" / "udacity"
 #: without the JPEG decoding inside it.
 STAGES = {
     "decode": [(sf, "decode_image")],
-    "parse": [(rover_drive, "parse_telemetry")],
-    "perception": [(rover_drive, "segment"), (rover_drive, "perception_step")],
-    "decision": [(rover_drive, "decision_step")],
-    "scoring": [(rover_drive, "map_statistics")],
-    "insets": [(rover_drive, "create_output_images"), (rover_drive, "encode_jpeg_b64"),
+    "parse": [(base, "parse_telemetry")],
+    "perception": [(base, "segment"), (report, "perception_step")],
+    "decision": [(report, "decision_step")],
+    "scoring": [(base, "map_statistics")],
+    "insets": [(base, "create_output_images"), (base, "encode_jpeg_b64"),
                (sf, "encode_jpeg_b64"), (getattr(sf, "JpegCache", None), "encode")],
 }
 
@@ -256,7 +258,7 @@ def main() -> None:
 
         cv2.setNumThreads(1)
         clock = time.thread_time
-    sf.tune_malloc()  # as rover_drive.main() does
+    tune_malloc()  # as rover_drive.main() does
     frames, truth, source = telemetry_frames(args.frames)
     print(f"frames: {source}, each fed {args.chains} times; "
           f"{'CPU time, OpenCV on 1 thread' if args.cpu else 'wall-clock'}")

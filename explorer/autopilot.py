@@ -32,8 +32,7 @@ import time
 import numpy as np
 from scipy import ndimage
 
-from rover_drive import Autopilot
-from supporting_functions import RoverState
+from autopilots.base import RoverAutopilot
 
 from .control import MAX_STEER, Command, PurePursuit, to_rover_frame
 from .mapping import EvidenceGrid, Rock
@@ -78,7 +77,7 @@ class FrameClock:
 
 
 @dataclasses.dataclass
-class ExplorerAutopilot(Autopilot):
+class ExplorerAutopilot(RoverAutopilot):
     """Frontier-exploring, sample-collecting, home-returning autopilot (``--autopilot explorer``).
 
     Options (simulated seconds, metres): ``fps`` frames per simulated second (the clock);
@@ -86,6 +85,8 @@ class ExplorerAutopilot(Autopilot):
     home whatever is left; ``replan_every`` ticks between replans; ``arrive`` m from the start
     that counts as home; ``approach_timeout`` s before a rock is given up.
     """
+
+    OPTIONS = ("fps", "time_budget")  # from the command line (autopilots.registry)
 
     fps: float = 30.0
     chains: int = 3
@@ -144,10 +145,6 @@ class ExplorerAutopilot(Autopilot):
         self._prev_frame = None
         self._prev_pose = None
         self._grid_costs = None
-
-    @classmethod
-    def create(cls, ground_truth: np.ndarray, name: str = "rover", **options) -> "ExplorerAutopilot":
-        return cls(RoverState(ground_truth=ground_truth), name=name, **options)
 
     # ------------------------------------------------------------------ API
     @property

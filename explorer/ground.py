@@ -21,7 +21,7 @@ current body pitch and roll, meets the flat ground at
 where ``c`` is the camera centre and ``d`` the ray direction in the rover's level frame (x
 forward, y left, z up, origin the logged position). Rays at or above the horizon give no point.
 
-The camera is ``roversim.camera.UNITY``: f = 114.25 px, principal point (159.5, 79.5), 0.2146 m
+The camera is ``formats.camera.UNITY``: f = 114.25 px, principal point (159.5, 79.5), 0.2146 m
 above the ground, 0.4287 m ahead of the logged position ([cm] "Key numbers", measured on Udacity's
 calibration images and the Unity prefab, the same for the real simulator and the headless one).
 
@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 import perception
-from roversim.camera import UNITY, CameraModel
+from formats.camera import UNITY, CameraModel
 
 
 class GroundProjection:

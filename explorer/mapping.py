@@ -267,7 +267,7 @@ def main() -> None:
     import argparse
     from pathlib import Path
 
-    from roversim.recording import iter_recording_images, read_recording
+    from formats.recording import iter_recording_images, read_recording
     from supporting_functions import load_ground_truth, map_statistics
 
     parser = argparse.ArgumentParser(description=main.__doc__)

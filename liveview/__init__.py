@@ -7,4 +7,12 @@ none, never slows the autopilot.
 """
 from .server import LiveView
 
-__all__ = ["LiveView"]
+__all__ = ["LiveView", "start_view"]
+
+
+def start_view(server, port: int) -> LiveView:
+    """Serve the live browser view of ``server`` (a ``server.RoverServer``) on
+    127.0.0.1:``port`` (0 = any free port); returns the started ``LiveView``."""
+    view = LiveView(server, port=port)
+    view.start()
+    return view

@@ -33,7 +33,7 @@ DEFAULT_PORT = 4568
 
 
 class LiveView:
-    """Live page of the rovers a ``rover_drive.RoverServer`` drives.
+    """Live page of the rovers a ``server.RoverServer`` drives.
 
     Args:
         server: the ``RoverServer`` to watch (its ``on_step`` observer is chained, not replaced).

@@ -38,6 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "default: the project's generated world (World.default())")
     p.add_argument("--spawn-points", type=Path, default=None,
                    help="JSON list of [x, y] sample spawn points for --world (default: derived from the map)")
+    p.add_argument("--generate", type=int, default=None, metavar="N",
+                   help="drive the generated world World.generate(N) instead of the default one "
+                   "(ignored with --world)")
     p.add_argument("--start", type=float, nargs=2, default=None, metavar=("X", "Y"),
                    help="start position in metres for --world (default: Udacity's real start on its "
                    "map, else the most open cell near the centre of the navigable area)")
@@ -84,10 +87,11 @@ def main(argv: list[str] | None = None) -> int:
         return 3
 
     from .client import SimClient
-    from .inprocess import build_world
+    from .simulator import build_world
     from .simulator import RoverSim
 
-    world = build_world(args.world, args.spawn_points, seed=args.seed, start=args.start)
+    world = build_world(args.world, args.spawn_points, seed=args.seed, generate=args.generate,
+                        start=args.start)
     if args.world is None:
         for given, flag in ((args.spawn_points, "--spawn-points"), (args.start, "--start")):
             if given is not None:

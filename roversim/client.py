@@ -202,7 +202,7 @@ class _RawWebSocket:
 
 
 def _recording_writer(folder: str | Path, separator: str) -> Any:
-    from .recording import RecordingWriter
+    from formats.recording import RecordingWriter
 
     return RecordingWriter(folder, separator=separator)
 

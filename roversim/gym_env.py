@@ -11,7 +11,8 @@ Registered as ``roversim/Rover-v0`` when ``roversim`` is imported::
 
 The agent sees what an autopilot connected to the simulator sees: every observation is the
 simulator's telemetry as Unity sends it (JPEG image, numbers formatted with 4 decimals),
-parsed by the autopilot's own parser (``supporting_functions.parse_telemetry``).
+parsed by the autopilot's own parser (``formats.telemetry.parse_telemetry``, shared with the
+autopilot side).
 
 Observation (a ``Dict``):
 
@@ -35,12 +36,16 @@ most 2 m/s), ``brake`` Box(0, 10), ``steer`` Box(-15, 15) deg (+ = left), ``pick
 Discrete(2). A pickup with no sample near freezes the rover for good, as it does in Unity
 (``info["frozen_forever"]``); pass ``safe_pickup=True`` to ignore such requests instead.
 
-Reward: the Udacity challenge's own score, per step. The environment maps every frame with the
-report's perception (``perception.segment``: the same thresholds and top-down warp) at the
-reported pose; each ground-truth navigable cell mapped navigable for the first time gives
+Reward: the Udacity challenge's own score, per step. The environment maps every frame with a
+*mapper* at the reported pose; each ground-truth navigable cell mapped navigable for the first time gives
 ``+MAP_REWARD``, each non-navigable cell mapped navigable for the first time
 ``-MAP_REWARD`` (the fidelity the challenge scores), and each collected sample
-``+SAMPLE_REWARD``.
+``+SAMPLE_REWARD``. The mapper is injected (``mapper=``): a function ``(image, x, y, yaw) ->
+flat world-cell indices (y * 200 + x) mapped navigable``, or its import path as
+``"module:function"``. The default is ``DEFAULT_MAPPER``, the report's perception
+(``perception.navigable_cells``: the same thresholds and top-down warp), imported by name when
+the environment is built: this package imports nothing of the autopilot side. ``mapper=None``
+leaves the mapping reward out (samples only; ``mapped_percent`` stays 0).
 
 Episode end: ``terminated`` once every sample is collected and the rover is within
 ``HOME_RADIUS`` m of its start; ``truncated`` at ``max_steps`` frames (also settable with
@@ -50,18 +55,36 @@ deterministic.
 """
 from __future__ import annotations
 
+import importlib
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from formats.telemetry import parse_telemetry
+
 from .simulator import RoverSim
 from .world import World
 
-__all__ = ["RoverEnv"]
+__all__ = ["RoverEnv", "DEFAULT_MAPPER"]
+
+#: The reward's default mapper: the report's perception (see the module docstring).
+DEFAULT_MAPPER = "perception:navigable_cells"
+
+Mapper = Callable[[np.ndarray, float, float, float], np.ndarray]
+
+
+def load_mapper(mapper: Mapper | str | None) -> Mapper | None:
+    """A mapper given as a callable, as ``"module:function"``, or None."""
+    if mapper is None or callable(mapper):
+        return mapper
+    module, sep, name = str(mapper).partition(":")
+    if not sep:
+        raise ValueError(f"mapper {mapper!r}: expected a callable or 'module:function'")
+    return getattr(importlib.import_module(module), name)
 
 
 class RoverEnv(gym.Env):
@@ -77,6 +100,8 @@ class RoverEnv(gym.Env):
         max_steps: frames before the episode is truncated (default 900 s worth).
         render_mode: ``None`` or ``"rgb_array"`` (``render()`` returns the camera frame).
         safe_pickup: ignore a pickup request with no sample near (Unity freezes the rover).
+        mapper: the reward's mapping function, or its ``"module:function"`` path (default:
+            the report's perception, ``DEFAULT_MAPPER``; None: no mapping reward).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -92,10 +117,11 @@ class RoverEnv(gym.Env):
     def __init__(self, world_map: str | Path | None = None, spawn_points: str | Path | None = None,
                  n_samples: int = RoverSim.N_SAMPLES, fps: float = RoverSim.FPS,
                  max_steps: int | None = None, render_mode: str | None = None,
-                 safe_pickup: bool = False) -> None:
+                 safe_pickup: bool = False, mapper: Mapper | str | None = DEFAULT_MAPPER) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
+        self.mapper = load_mapper(mapper)
         self.world = (World.from_map_bw(world_map, spawn_points) if world_map is not None
                       else World.default())
         self.sim = RoverSim(self.world, fps=fps, n_samples=n_samples)
@@ -174,8 +200,6 @@ class RoverEnv(gym.Env):
     # ------------------------------------------------------------------ internals
     def _observe(self, telemetry: dict[str, str]) -> dict[str, Any]:
         """The observation from Unity's telemetry strings, parsed like the autopilot parses them."""
-        from supporting_functions import parse_telemetry
-
         t = parse_telemetry(telemetry)
         self._last_image = t.img
         f32 = np.float32
@@ -191,12 +215,12 @@ class RoverEnv(gym.Env):
         }
 
     def _map_frame(self, obs: dict[str, Any]) -> float:
-        """Map the frame with the report's perception; the mapping reward of the new cells."""
-        from perception import segment, world_cell_index
-
-        nav = segment(obs["image"])[1].view(bool)
+        """Map the frame with the mapper; the mapping reward of the new cells."""
+        if self.mapper is None:
+            return 0.0
         x, y, yaw = (float(v) for v in obs["pose"])
-        cells = np.unique(world_cell_index(x, y, yaw)[nav])
+        cells = np.unique(np.asarray(self.mapper(obs["image"], x, y, yaw), np.int64))
+        cells = cells[(cells >= 0) & (cells < self._truth.size)]
         new = cells[~self._mapped[cells]]
         self._mapped[new] = True
         good = int(np.count_nonzero(self._truth[new]))

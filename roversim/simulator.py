@@ -457,3 +457,26 @@ class RoverSim:
         if callable(close):
             close()
         self.renderer = None
+
+
+def build_world(world: Path | None = None, spawn_points: Path | None = None, seed: int = 0,
+                generate: int | None = None, start: tuple[float, float] | None = None):
+    """The world as ``python -m roversim`` builds it: ``World.from_map_bw(world, spawn_points,
+    seed=seed, start_pos=start)`` for a map file, ``World.generate(generate)`` for a generated
+    seed, else ``World.default()`` (from the set-up cache). ``start`` (x, y m) is only used with
+    a map file."""
+    from .world import World
+
+    if world is not None:
+        return World.from_map_bw(world, spawn_points, seed=seed or 0,
+                                 start_pos=None if start is None else tuple(start))
+    if generate is not None:
+        return World.generate(generate)
+    return _cached("world", ("default",), World.default)  # generated: ~0.1 s
+
+
+def ground_truth_of(world) -> np.ndarray:
+    """The starter's (200, 200, 3) ground truth (green = navigable) of a world."""
+    truth = np.zeros((*world.nav.shape, 3), np.uint8)
+    truth[:, :, 1] = np.where(world.nav, 255, 0)
+    return truth

@@ -152,7 +152,7 @@ def read_note(folder: Path) -> dict | None:
 
 def check_recording(folder: Path, ground_truth: np.ndarray) -> str | None:
     """Why ``ground_truth`` does not fit the recording's poses, or None if it seems to."""
-    from roversim.recording import read_recording
+    from formats.recording import read_recording
 
     check = GroundTruthCheck(ground_truth)
     for row in read_recording(folder):

@@ -32,7 +32,7 @@ def _grid(**options) -> mapping.EvidenceGrid:
 def _topdown_pixel(point: tuple[float, float], pitch: float = 0.0, roll: float = 0.0) -> tuple[int, int]:
     """(row, col) of the top-down pixel that shows rover-frame ground point ``point`` (m from
     the logged position) with the Unity camera at body ``pitch``/``roll`` (telemetry signs)."""
-    from roversim.camera import UNITY
+    from formats.camera import UNITY
 
     u, v = UNITY.with_pose(pitch, -roll).project(np.array([[point[0], point[1], 0.0]]))
     q = perception.warp_matrix() @ np.array([u[0], v[0], 1.0])
@@ -535,10 +535,10 @@ def test_frontier_left_means_exploring_not_home():
 def test_small_mission_completes_with_every_sample_and_home():
     """End to end, in process, over the wire format (3 chains per frame): World.generate(6)
     with one sample 10 m from the start and a 45 s budget; ~60 simulated s, ~15 s of CPU."""
-    from roversim.inprocess import mission
+    from mission.inprocess import mission
 
     report = mission("explorer", seed=0, duration=150.0, n_samples=1, generate=6,
-                     options={"time_budget": 45.0})
+                     time_budget=45.0)
     assert report["rocks_collected"] == 1 and report["rocks_located"] == 1, report
     assert report["completed"] and report["returned_home"], report
     assert report["completed_at"] < 150 and report["distance_to_start"] <= 3.0
@@ -551,7 +551,7 @@ def test_repeated_telemetries_of_a_frame_get_the_same_answer_and_one_pickup():
 
     import cv2
 
-    from rover_drive import Frame
+    from autopilots import Frame
     from roversim.wire import telemetry_dict
     from supporting_functions import parse_telemetry, update_rover
 
@@ -569,7 +569,7 @@ def test_repeated_telemetries_of_a_frame_get_the_same_answer_and_one_pickup():
 
 
 def test_run_inprocess_answers_every_chain_and_stops_when_completed():
-    from roversim.inprocess import run_inprocess
+    from mission.inprocess import run_inprocess
     from roversim.simulator import RoverSim
     from roversim.world import World
 

@@ -22,7 +22,8 @@ import cv2
 import numpy as np
 import pytest
 
-import rover_drive
+from autopilots.report import ReportAutopilot
+from server import save_snapshot
 from conftest import REPO, square_map_png
 from supporting_functions import load_ground_truth
 from test_rover_drive import ServerProcess, UnityLikeClient, corridor_frame, jpeg_b64, telemetry
@@ -136,13 +137,13 @@ def test_signal_during_snapshot_writes_leaves_readable_files(tmp_path, truth, si
 
 
 def test_snapshot_mode_follows_the_umask(tmp_path, truth):
-    autopilot = rover_drive.Autopilot.create(load_ground_truth(truth))
+    autopilot = ReportAutopilot.create(load_ground_truth(truth))
     autopilot.step(frame(0))
     old = os.umask(0o022)
     try:
-        rover_drive.save_snapshot(autopilot, tmp_path / "a")
+        save_snapshot(autopilot, tmp_path / "a")
         os.umask(0o077)
-        rover_drive.save_snapshot(autopilot, tmp_path / "b")
+        save_snapshot(autopilot, tmp_path / "b")
     finally:
         os.umask(old)
     for name in ("map.png", "worldmap.npy", "stats.json"):
@@ -275,7 +276,7 @@ def test_two_simulators_at_once_have_their_own_rover_map_and_files(tmp_path, tru
         k = counts.index(s["frames"])
         pose, count = poses[k], counts[k]
         assert s["bad_frames"] == 0
-        alone = rover_drive.Autopilot.create(ground_truth)
+        alone = ReportAutopilot.create(ground_truth)
         for i in range(count):
             alone.step(frame(i, **pose))
         assert np.array_equal(np.load(snaps / f"{prefix}worldmap.npy"), alone.rover.worldmap), prefix

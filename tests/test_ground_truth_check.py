@@ -22,7 +22,7 @@ import pytest
 
 from safeguards import ground_truth_check as gtc
 from conftest import REPO, UDACITY, free_port, requires_udacity
-from roversim.recording import read_recording
+from formats.recording import read_recording
 from supporting_functions import DEFAULT_GROUND_TRUTH, load_ground_truth
 from test_rover_drive import ServerProcess, UnityLikeClient
 

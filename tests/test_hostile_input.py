@@ -21,7 +21,7 @@ import pytest
 import websocket
 
 from safeguards.server_guard import MAX_MESSAGE_BYTES
-from safeguards.telemetry_limits import image_dimensions
+from formats.telemetry_limits import image_dimensions
 from test_rover_drive import (ServerProcess, UnityLikeClient, assert_valid_data, corridor_frame,
                               jpeg_b64, telemetry)
 

@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-import kernels
+from compiled import kernels
 import perception
 from perception import pix_to_world, rover_coords, segment
 from supporting_functions import WORLD_SIZE

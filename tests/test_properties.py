@@ -21,7 +21,7 @@ import math
 import numpy as np
 from hypothesis import given, strategies as st
 
-import rover_drive
+from autopilots.report import ReportAutopilot
 from roversim import wire
 from supporting_functions import (RoverState, TELEMETRY_KEYS, TelemetryError, load_ground_truth,
                                   parse_float, parse_number_list, parse_telemetry)
@@ -108,9 +108,9 @@ def _assert_one_valid_command(answer: object) -> None:
 # --------------------------------------------------------------------------- #
 @given(frames=st.lists(any_telemetry, min_size=1, max_size=3), warm=st.booleans())
 def test_step_answers_anything_with_one_valid_command(frames, warm):
-    autopilot = rover_drive.Autopilot.create(GROUND_TRUTH)
+    autopilot = ReportAutopilot.create(GROUND_TRUTH)
     records = _Records()
-    logger = logging.getLogger("rover_drive")
+    logger = logging.getLogger("autopilots")
     logger.addHandler(records)
     try:
         if warm:
@@ -138,8 +138,8 @@ def _assert_same_state(a: RoverState, b: RoverState) -> None:
 
 @given(bad=st.lists(bad_telemetry, min_size=1, max_size=4), warm=st.booleans())
 def test_valid_frame_after_bad_ones_is_processed_as_in_a_fresh_state(bad, warm):
-    tried = rover_drive.Autopilot.create(GROUND_TRUTH)
-    fresh = rover_drive.Autopilot.create(GROUND_TRUTH)
+    tried = ReportAutopilot.create(GROUND_TRUTH)
+    fresh = ReportAutopilot.create(GROUND_TRUTH)
     if warm:  # the same history of good frames before, for both
         assert tried.step(OTHER_VALID, now=0.0) == fresh.step(OTHER_VALID, now=0.0)
     for data in bad:

@@ -27,8 +27,15 @@ import pytest
 import websocket
 
 from conftest import REPO, free_port
-import rover_drive
-from roversim.recording import read_recording
+from autopilots import autopilot_class
+from autopilots import command_value
+from autopilots.report import ReportAutopilot
+from autopilots.report import warm_up
+from server import compat
+from supporting_functions import JpegCache
+import autopilots.base as autopilot_base
+import autopilots.report as report_autopilot
+from formats.recording import read_recording
 
 
 # --------------------------------------------------------------------------- #
@@ -61,10 +68,10 @@ def telemetry(image_b64: str, x: float = 100.0, y: float = 100.0, yaw: float = 0
 
 
 @pytest.fixture()
-def autopilot(ground_truth_png) -> rover_drive.Autopilot:
+def autopilot(ground_truth_png) -> ReportAutopilot:
     from supporting_functions import load_ground_truth
 
-    return rover_drive.Autopilot.create(load_ground_truth(ground_truth_png))
+    return ReportAutopilot.create(load_ground_truth(ground_truth_png))
 
 
 def assert_valid_data(payload: dict) -> None:
@@ -79,13 +86,13 @@ def assert_valid_data(payload: dict) -> None:
 # In-process: Autopilot.step
 # --------------------------------------------------------------------------- #
 def test_command_values_are_plain_decimal_strings():
-    assert rover_drive.command_value(0.2) == "0.2"
-    assert rover_drive.command_value(-15) == "-15"
-    assert rover_drive.command_value(1e-7) == "0"
-    assert rover_drive.command_value(float("nan")) == "0"
-    assert rover_drive.command_value(float("inf")) == "0"
-    assert rover_drive.command_value(-1e-9) == "0"
-    assert rover_drive.command_value(12345.5) == "12345.5"
+    assert command_value(0.2) == "0.2"
+    assert command_value(-15) == "-15"
+    assert command_value(1e-7) == "0"
+    assert command_value(float("nan")) == "0"
+    assert command_value(float("inf")) == "0"
+    assert command_value(-1e-9) == "0"
+    assert command_value(12345.5) == "12345.5"
 
 
 def test_good_frame_gets_data_with_insets(autopilot):
@@ -134,7 +141,7 @@ def test_non_dict_telemetry_is_safe(autopilot):
 def test_internal_error_is_answered_safely(autopilot, monkeypatch):
     def boom(rover):
         raise RuntimeError("bug")
-    monkeypatch.setattr(rover_drive, "perception_step", boom)
+    monkeypatch.setattr(report_autopilot, "perception_step", boom)
     event, payload = autopilot.step(telemetry(jpeg_b64(corridor_frame())))
     assert event == "data" and payload["throttle"] == "0"
 
@@ -153,19 +160,19 @@ def test_pickup_only_near_a_sample_at_rest(autopilot):
 
 def test_version_check_refuses_known_bad_combinations(monkeypatch):
     versions = {}
-    monkeypatch.setattr(rover_drive, "_version", lambda p: versions[p])
+    monkeypatch.setattr(compat, "_version", lambda p: versions[p])
     cases = [((5, 19, 0), (4, 15, 3), None), ((4, 6, 1), (3, 13, 2), None),
              ((4, 6, 1), (3, 14, 0), "EIO=4"), ((4, 6, 1), (3, 17, 0), "EIO=4"),
              ((5, 0, 0), (3, 13, 2), "engineio 4"), ((4, 6, 1), (4, 0, 0), "engineio 3"),
              ((3, 1, 0), (3, 1, 0), "too old")]
     for sio, eio, expected in cases:
         versions.update({"python-socketio": sio, "python-engineio": eio})
-        problem = rover_drive.check_socketio_versions()
+        problem = compat.check_socketio_versions()
         if expected is None:
             assert problem is None, (sio, eio, problem)
         else:
             assert problem and expected in problem, (sio, eio, problem)
-    assert rover_drive.check_socketio_versions.__doc__
+    assert compat.check_socketio_versions.__doc__
 
 
 # --------------------------------------------------------------------------- #
@@ -327,7 +334,7 @@ def test_fast_websocket_unmasking_matches_eventlet():
 
     original = ew.RFC6455WebSocket.__dict__["_apply_mask"]
     original = getattr(original, "__func__", original)
-    if original is rover_drive.fast_apply_mask:  # already swapped in this process
+    if original is compat.fast_apply_mask:  # already swapped in this process
         original = None
     rng = np.random.default_rng(0)
     for n in (0, 1, 3, 4, 5, 17, 1000, 20001):
@@ -335,10 +342,10 @@ def test_fast_websocket_unmasking_matches_eventlet():
         mask = tuple(int(v) for v in rng.integers(0, 256, 4))
         for offset in (0, 1, 2, 3, 6):
             expected = bytes(b ^ mask[(offset + i) % 4] for i, b in enumerate(data))
-            assert rover_drive.fast_apply_mask(data, mask, length=n, offset=offset) == expected
+            assert compat.fast_apply_mask(data, mask, length=n, offset=offset) == expected
             if original is not None:
                 assert original(data, mask, length=n, offset=offset) == expected
-    rover_drive.speed_up_eventlet_websocket()
+    compat.speed_up_eventlet_websocket()
     assert ew.RFC6455WebSocket._apply_mask(b"\x01\x02", (1, 2, 3, 4)) == b"\x00\x00"
 
 
@@ -347,8 +354,8 @@ def test_repeated_frames_are_segmented_once_with_the_same_result(autopilot, monk
     from supporting_functions import RoverState, parse_telemetry, update_rover
 
     calls = []
-    real_segment = rover_drive.segment
-    monkeypatch.setattr(rover_drive, "segment", lambda img: calls.append(1) or real_segment(img))
+    real_segment = autopilot_base.segment
+    monkeypatch.setattr(autopilot_base, "segment", lambda img: calls.append(1) or real_segment(img))
     frames = [telemetry(jpeg_b64(corridor_frame(shift)), x=100 + shift) for shift in (0, 0, 0, 9)]
     answers = [autopilot.step(t, now=1.0) for t in frames]
     assert len(calls) == 2  # one per distinct image
@@ -360,15 +367,15 @@ def test_repeated_frames_are_segmented_once_with_the_same_result(autopilot, monk
         perception_step(plain)
         decision_step(plain)
         plain.send_pickup = False
-        assert payload["throttle"] == rover_drive.command_value(plain.throttle)
-        assert payload["steering_angle"] == rover_drive.command_value(plain.steer)
+        assert payload["throttle"] == command_value(plain.throttle)
+        assert payload["steering_angle"] == command_value(plain.steer)
     assert np.array_equal(plain.worldmap, autopilot.rover.worldmap)
 
 
 def test_repeated_telemetry_is_parsed_once_and_a_changed_one_again(autopilot, monkeypatch):
     calls = []
-    real_parse = rover_drive.parse_telemetry
-    monkeypatch.setattr(rover_drive, "parse_telemetry",
+    real_parse = autopilot_base.parse_telemetry
+    monkeypatch.setattr(autopilot_base, "parse_telemetry",
                         lambda data, decoded=None: calls.append(1) or real_parse(data, decoded))
     image = jpeg_b64(corridor_frame())
     first = telemetry(image, x=100.0)
@@ -394,15 +401,15 @@ def test_repeated_telemetry_is_parsed_once_and_a_changed_one_again(autopilot, mo
     ["data", {"a": ["x", {"b": "y"}]}], ["data", {1: "x"}], ["data"], ["data", "text"],
 ])
 def test_fast_json_packet_writes_exactly_the_standard_librarys_text(data):
-    if rover_drive.FastJSONPacket is None:
+    if compat.FastJSONPacket is None:
         pytest.skip("python-socketio 4")
     from socketio import packet
 
     expected = packet.Packet(packet.EVENT, data=data, namespace="/").encode()
-    assert rover_drive.FastJSONPacket(packet.EVENT, data=data, namespace="/").encode() == expected
+    assert compat.FastJSONPacket(packet.EVENT, data=data, namespace="/").encode() == expected
     assert expected == "2" + json.dumps(data, separators=(",", ":"))
     # Decoding is the standard library's.
-    decoded = rover_drive.FastJSONPacket(encoded_packet=expected)
+    decoded = compat.FastJSONPacket(encoded_packet=expected)
     assert decoded.data == json.loads(expected[1:])
 
 
@@ -411,20 +418,20 @@ def test_a_subclass_overriding_drive_gets_fresh_scores_and_insets(ground_truth_p
     the map inset follow the map it wrote (their caches compare contents, not frames)."""
     from supporting_functions import load_ground_truth, map_view
 
-    class Painter(rover_drive.Autopilot):
+    class Painter(ReportAutopilot):
         def drive(self, telemetry, frame):
             rover = self.rover
             rover.worldmap[100, 60 + self.frames, 2] = 255  # one new navigable cell each time
             rover.throttle, rover.brake, rover.steer = 0.5, 0, 1.0
 
-    assert rover_drive.autopilot_class("report") is rover_drive.Autopilot
+    assert autopilot_class("report") is ReportAutopilot
     painter = Painter.create(load_ground_truth(ground_truth_png))
     image = jpeg_b64(corridor_frame())
     views = []
     for _ in range(3):  # the same telemetry 3 times, as the chains deliver it
         event, payload = painter.step(telemetry(image), now=1.0)
         assert event == "data" and payload["throttle"] == "0.5" and payload["steering_angle"] == "1"
-        expected = rover_drive.JpegCache().encode(map_view(painter.rover, painter.stats))
+        expected = JpegCache().encode(map_view(painter.rover, painter.stats))
         assert payload["inset_image1"] == expected
         views.append(payload["inset_image1"])
     assert len(set(views)) == 3 and painter.stats.fidelity == 100.0
@@ -432,7 +439,6 @@ def test_a_subclass_overriding_drive_gets_fresh_scores_and_insets(ground_truth_p
 
 
 def test_warm_up_runs_the_pipeline():
-    import rover_drive
     from supporting_functions import DEFAULT_GROUND_TRUTH, load_ground_truth
 
-    assert rover_drive.warm_up(load_ground_truth(DEFAULT_GROUND_TRUTH)) >= 0
+    assert warm_up(load_ground_truth(DEFAULT_GROUND_TRUTH)) >= 0

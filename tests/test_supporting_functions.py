@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import requires_udacity, udacity_dir
-from roversim.recording import LOG_HEADER, RecordingWriter, dotnet_float, read_recording
+from formats.recording import LOG_HEADER, RecordingWriter, dotnet_float, read_recording
 from supporting_functions import (
     TELEMETRY_KEYS, RoverState, TelemetryError, create_output_images, load_ground_truth,
     map_statistics, map_view, parse_float, parse_number_list, parse_telemetry, update_rover,

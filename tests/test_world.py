@@ -141,8 +141,8 @@ def test_queries_and_map_roundtrip(tmp_path: Path, worlds: dict[int, World]) -> 
 
 
 def test_mission_start_option_reaches_the_simulator(tmp_path: Path, worlds: dict[int, World]) -> None:
-    from roversim import mission
-    from roversim.inprocess import build_world
+    from mission import run as mission
+    from roversim.simulator import build_world
 
     path = tmp_path / "map_bw.png"
     worlds[0].save_map_bw(path)

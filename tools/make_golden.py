@@ -1,6 +1,6 @@
 """Golden outputs of the report's autopilot, so that optimisations can prove they change nothing.
 
-Two telemetry sequences are played through ``rover_drive.Autopilot`` (the report's perception
+Two telemetry sequences are played through ``autopilots.report.ReportAutopilot`` (the report's perception
 and decision, scoring and both insets), each frame **3 times in a row**, as the simulator's 3
 telemetry chains deliver it:
 
@@ -60,7 +60,7 @@ def _short(data: bytes | str) -> str:
 def udacity_telemetry(dataset: Path = UDACITY / "test_dataset") -> Iterator[dict[str, str]]:
     """The real recording as Unity telemetry dicts (en-US, ';' lists), one per frame."""
     from roversim.wire import telemetry_dict
-    from roversim.recording import read_recording
+    from formats.recording import read_recording
 
     for row in read_recording(dataset):
         yield telemetry_dict(steering_angle=row.steer, throttle=row.throttle, brake=row.brake,
@@ -81,8 +81,8 @@ def record_mission(path: Path, duration: float, seed: int) -> dict:
     """Drive ``RoverSim`` (default world) with the report's autopilot, in process, and save
     every frame's telemetry. The answers are applied as the simulator's client applies them:
     parsed like Unity, one after the other (the last one of a frame wins)."""
-    from rover_drive import Autopilot
-    from roversim.inprocess import run_inprocess
+    from autopilots.report import ReportAutopilot as Autopilot
+    from mission.inprocess import run_inprocess
     from roversim.simulator import RoverSim
     from supporting_functions import load_ground_truth, DEFAULT_GROUND_TRUTH
 
@@ -109,7 +109,7 @@ def golden_of(telemetries: Iterator[dict[str, str]], ground_truth) -> dict:
     """Play each telemetry ``CHAINS`` times through a fresh ``Autopilot``; hash every answer."""
     import numpy as np
 
-    from rover_drive import Autopilot
+    from autopilots.report import ReportAutopilot as Autopilot
 
     autopilot = Autopilot.create(ground_truth)
     rows = []
@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("rover_drive").setLevel(logging.WARNING)  # no per-second status lines
-    from supporting_functions import tune_malloc
+    from server.startup import tune_malloc
 
     tune_malloc()
     if args.record:

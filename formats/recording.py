@@ -24,7 +24,7 @@ from typing import Iterator, Sequence
 import cv2
 import numpy as np
 
-from supporting_functions import parse_float
+from formats.telemetry import parse_float
 
 LOG_HEADER = ("Path", "SteerAngle", "Throttle", "Brake", "Speed", "X_Position",
               "Y_Position", "Pitch", "Yaw", "Roll")

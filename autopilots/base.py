@@ -1,0 +1,248 @@
+"""The autopilot plug-in protocol, and the base of autopilots built on the starter's state.
+
+An autopilot answers one rover's telemetry. The server (``server.RoverServer``, one autopilot per
+connection), the missions and the sweeps (``mission``) use only this protocol (``Autopilot``):
+
+* ``create(ground_truth, name="rover", **options)`` (class method): a new autopilot for one rover;
+  ``ground_truth`` is the (200, 200, 3) uint8 map it is scored against (green = navigable), and
+  ``options`` are those named in the class's ``OPTIONS`` (``fps``, ``time_budget``).
+* ``step(data, now=None) -> (event, payload)``: answer one ``telemetry`` event's data (a dict of
+  strings, as the simulator sends it) with ``("data", {"throttle", "brake", "steering_angle",
+  "inset_image1", "inset_image2"})`` (every value a string: ``data_payload``) or
+  ``("pickup", {})``. It must never raise: anything unusable gets ``safe_command()``. ``now`` is
+  the simulated time in seconds when a simulator in this process knows it, else None; telemetry
+  carries no clock, so no decision may depend on the wall clock.
+* ``summary() -> dict``: JSON-ready figures; missions read ``mapped_percent``,
+  ``fidelity_percent``, ``rocks_located``, ``rocks_collected``, ``bad_frames``,
+  ``pickups_sent`` and ``mode`` when present, and ``completed_at``, ``returned_home`` and
+  ``work_*`` of autopilots that report them.
+* ``completed`` (property): True once the autopilot considers its mission done (the mission then
+  ends); ``view_overlay()`` (optional): extra drawing for the live view.
+* ``name``, ``frames`` (telemetries answered) and ``bad_frames``: for the logs.
+
+``RoverAutopilot`` implements all of it on the Udacity starter's ``RoverState``: a subclass only
+writes ``drive(telemetry, frame)``. The report's autopilot (``autopilots.report``) and the
+explorer (``explorer.autopilot``) are two such plug-ins; ``autopilots.registry`` finds them, and
+anyone's, by name or by import path (``--autopilot mypkg.mymodule:MyAutopilot``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from perception import segment
+from supporting_functions import (JpegCache, MapStats, RoverState, Telemetry, TelemetryError, create_output_images,
+                                  encode_jpeg_b64, map_statistics, parse_telemetry, update_rover)
+
+log = logging.getLogger("autopilots")
+
+
+# --------------------------------------------------------------------------- #
+# Commands
+# --------------------------------------------------------------------------- #
+def command_value(value: float) -> str:
+    """A command value as the simulator needs it: a plain decimal string.
+
+    Never "nan"/"inf" (Unity's float.Parse rejects them and the lock-step
+    chain dies) and never an exponent: non-finite values become "0".
+    """
+    value = float(value)
+    if not math.isfinite(value):
+        return "0"
+    text = f"{value:.6f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
+
+
+def data_payload(throttle: float, brake: float, steer: float,
+                 inset1: str = "", inset2: str = "") -> dict[str, str]:
+    """The ``data`` event: every value a JSON string, as the simulator requires."""
+    return {"throttle": command_value(throttle), "brake": command_value(brake),
+            "steering_angle": command_value(steer),
+            "inset_image1": inset1, "inset_image2": inset2}
+
+
+# --------------------------------------------------------------------------- #
+# The protocol
+# --------------------------------------------------------------------------- #
+class Autopilot:
+    """The plug-in protocol (see the module docstring). Subclass it, or write a class with the
+    same members: the registry checks for ``create``, ``step`` and ``summary``."""
+
+    #: Command-line options the autopilot takes as keyword arguments of ``create``: ``fps``
+    #: (simulated frames per second, to turn frames into seconds) and ``time_budget``
+    #: (simulated seconds). Missions pass only these.
+    OPTIONS: ClassVar[tuple[str, ...]] = ()
+    name: str = "rover"
+    frames: int = 0
+    bad_frames: int = 0
+
+    @classmethod
+    def create(cls, ground_truth: np.ndarray, name: str = "rover", **options: Any) -> "Autopilot":
+        raise NotImplementedError
+
+    def step(self, data: object, now: float | None = None) -> tuple[str, dict[str, str]]:
+        raise NotImplementedError
+
+    def summary(self) -> dict:
+        return {"frames": self.frames, "bad_frames": self.bad_frames}
+
+    @property
+    def completed(self) -> bool:
+        """Whether the autopilot considers its mission done (the report's never is)."""
+        return False
+
+    def safe_command(self) -> tuple[str, dict[str, str]]:
+        """Throttle 0, brake on, steer 0: the answer to anything unusable."""
+        return "data", data_payload(0, 10, 0)
+
+    def view_overlay(self) -> dict:
+        """Extra drawing for the live view (``{"path": [[x, y], ...], "target": [x, y]}``)."""
+        return {}
+
+
+# --------------------------------------------------------------------------- #
+# Autopilots on the starter's rover state
+# --------------------------------------------------------------------------- #
+@dataclasses.dataclass
+class Frame:
+    """A distinct camera frame: (base64, rgb, jpeg), ``segment()`` of it, the vision inset."""
+
+    decoded: tuple[str, np.ndarray, bytes]
+    segmentation: tuple
+    vision_b64: str | None = None
+
+
+@dataclasses.dataclass
+class RoverAutopilot(Autopilot):
+    """The starter's kind of autopilot: a ``RoverState`` per rover, updated from each telemetry.
+
+    ``step`` does everything but the driving: it parses the telemetry (a bad one gets
+    ``safe_command``), copies it into ``rover`` (``update_rover``), segments each distinct
+    camera frame once (``perception.segment``; the frame's repeated telemetries reuse it),
+    calls ``drive``, sends ``pickup`` when ``rover.send_pickup`` is set and a sample is near
+    (the starter's rule), and scores the map and draws the two insets
+    (``create_output_images``). A subclass implements ``drive``.
+    """
+
+    rover: RoverState
+    name: str = "rover"
+    frames: int = 0
+    bad_frames: int = 0
+    pickups_sent: int = 0
+    stats: MapStats | None = None
+    # The simulator sends each rendered frame on every chain (3 with Unity):
+    # decoding, segmenting and encoding the same image again would give the
+    # same result, so the last distinct frame's are kept.
+    last_frame: "Frame | None" = None
+    # The telemetry just answered, or None if it was rejected (safe command).
+    telemetry: "Telemetry | None" = None
+    # The last accepted telemetry's data (a copy) and its parse: parse_telemetry is a
+    # pure function of the data, so equal data (a repeated telemetry) reuses it.
+    _last_data: "dict | None" = dataclasses.field(default=None, repr=False)
+    _last_telemetry: "Telemetry | None" = dataclasses.field(default=None, repr=False)
+    # The map inset's JPEG: a view equal to the last one encoded is not encoded again. (The
+    # vision inset is encoded once per distinct frame already: see Frame.vision_b64.)
+    map_jpeg: JpegCache = dataclasses.field(default_factory=JpegCache, repr=False)
+    _fps_frames: int = 0
+    _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
+
+    @classmethod
+    def create(cls, ground_truth: np.ndarray, name: str = "rover", **options: Any) -> "RoverAutopilot":
+        return cls(RoverState(ground_truth=ground_truth), name=name, **options)
+
+    def safe_command(self) -> tuple[str, dict[str, str]]:
+        """Throttle 0, brake on, steer 0: the answer to anything unusable."""
+        return "data", data_payload(0, self.rover.brake_set, 0)
+
+    def step(self, data: object, now: float | None = None) -> tuple[str, dict[str, str]]:
+        """Answer one telemetry event: ("data", payload) or ("pickup", {}).
+
+        Never raises: a bad frame is logged and answered with
+        ``safe_command``; the state and map are kept.
+        """
+        Rover = self.rover
+        self.frames += 1
+        self.telemetry = None
+        last = self.last_frame
+        try:
+            if self._last_data is not None and data == self._last_data:
+                telemetry = self._last_telemetry
+            else:
+                telemetry = parse_telemetry(data, decoded=last.decoded if last else None)
+                self._last_data, self._last_telemetry = dict(data), telemetry
+        except TelemetryError as exc:
+            self.bad_frames += 1
+            log.warning("%s: bad telemetry (frame %d), answered with a safe command: %s",
+                        self.name, self.frames, exc)
+            self._log_rate()
+            return self.safe_command()
+        try:
+            update_rover(Rover, telemetry, time.time() if now is None else now)
+            if last is None or telemetry.img is not last.decoded[1]:
+                last = self.last_frame = Frame((data["image"], telemetry.img, telemetry.jpeg),
+                                                 segment(telemetry.img))
+            self.drive(telemetry, last)
+            pickup = Rover.send_pickup and telemetry.near_sample and not telemetry.picking_up
+            Rover.send_pickup = False
+            if pickup:
+                self.pickups_sent += 1
+                self.telemetry = telemetry
+                log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
+                return "pickup", {}
+            self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
+            if last.vision_b64 is None:  # the vision image depends on the segmentation alone
+                last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
+            inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last.vision_b64,
+                                                  map_jpeg=self.map_jpeg)
+            self.telemetry = telemetry
+            return "data", data_payload(Rover.throttle, Rover.brake, Rover.steer, inset1, inset2)
+        except Exception:  # a bug must not stall the simulator
+            self.bad_frames += 1
+            log.exception("%s: autopilot failed on frame %d; answered with a safe command",
+                          self.name, self.frames)
+            return self.safe_command()
+        finally:
+            self._fps_frames += 1
+            if log.isEnabledFor(logging.DEBUG) and Rover.pos is not None:
+                log.debug("%s: frame %d mode=%s pos=(%.2f, %.2f) yaw=%.1f vel=%.2f "
+                          "throttle=%.2f brake=%.1f steer=%.2f nav_px=%d", self.name,
+                          self.frames, Rover.mode, *Rover.pos, Rover.yaw, Rover.vel,
+                          Rover.throttle, Rover.brake, Rover.steer,
+                          0 if Rover.nav_angles is None else len(Rover.nav_angles))
+            self._log_rate()
+
+    def drive(self, telemetry: Telemetry, frame: Frame) -> None:
+        """Drive on one accepted telemetry, already copied into ``rover``.
+
+        Set ``rover.throttle``, ``brake``, ``steer`` and ``send_pickup``; keep ``rover.worldmap``
+        in the starter's format (red obstacle, green rock, blue navigable evidence), so that
+        scoring, the map inset and snapshots work unchanged. ``frame.segmentation`` is
+        ``perception.segment`` of the camera image (warped, navigable, obstacles, rocks).
+        """
+        raise NotImplementedError(f"{type(self).__name__} must implement drive()")
+
+    def _log_rate(self) -> None:
+        elapsed = time.monotonic() - self._fps_t0
+        if elapsed < 1.0:
+            return
+        Rover, stats = self.rover, self.stats
+        if Rover.pos is not None and stats is not None:
+            log.info("%s: %.1f fps mode=%s pos=(%.1f, %.1f) yaw=%.0f mapped=%.1f%% "
+                     "fidelity=%.1f%% rocks located=%d collected=%d", self.name,
+                     self._fps_frames / elapsed, Rover.mode, *Rover.pos, Rover.yaw,
+                     stats.mapped, stats.fidelity, stats.located, Rover.samples_collected)
+        self._fps_frames, self._fps_t0 = 0, time.monotonic()
+
+    def summary(self) -> dict:
+        """Scores and counters, JSON-ready."""
+        Rover = self.rover
+        stats = self.stats or map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
+        return {**stats.as_dict(), "rocks_collected": Rover.samples_collected,
+                "frames": self.frames, "bad_frames": self.bad_frames,
+                "pickups_sent": self.pickups_sent, "mode": Rover.mode,
+                "position": list(Rover.pos) if Rover.pos else None}
