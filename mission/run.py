@@ -46,7 +46,7 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = Path("runs") / "sim"
 
 #: Called with every progress line of the simulator (one a simulated second: ``sim_time``,
-#: ``frames``, ``distance``, ...), e.g. by ``benchmarks/bench_mission.py --jobs`` to drive one
+#: ``frames``, ``distance``, ...), e.g. by ``python -m mission.sweep`` to drive one
 #: progress bar over missions running in other processes.
 progress_listeners: list[Callable[[dict], None]] = []
 
@@ -180,7 +180,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
     """``--in-process``: the same mission without sockets, in this process.
 
     The autopilot gets the very telemetry strings the simulator would send, on the same 3
-    chains (``roversim.inprocess.run_inprocess(wire_like=True)``), and its answers go through
+    chains (``mission.inprocess.run_inprocess(wire_like=True)``), and its answers go through
     the same Socket.IO encoding and Unity-like parsing, so the figures are those of the wire
     mission (``tests/test_mission.py`` checks it); only the sockets and the second process are
     left out.

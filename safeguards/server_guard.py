@@ -29,7 +29,7 @@ import logging
 import urllib.parse
 from typing import Callable, Iterable
 
-log = logging.getLogger("rover_drive")
+log = logging.getLogger("server")
 
 #: The largest websocket message (one telemetry event) the server reads.
 #: Up to it, any message gets exactly one answer; above it the connection is
@@ -46,7 +46,7 @@ def harden_eventlet_websocket() -> None:
     """Limit whole messages, log closes for protocol errors, accept bad UTF-8.
 
     Changes eventlet's ``RFC6455WebSocket`` for the whole process (as
-    ``rover_drive.speed_up_eventlet_websocket`` does); idempotent. The limit
+    ``server.compat.speed_up_eventlet_websocket`` does); idempotent. The limit
     of a message is the server's ``max_frame_length``, which python-engineio
     sets to its ``max_http_buffer_size``.
     """

@@ -10,7 +10,7 @@ from __future__ import annotations
 import errno
 import logging
 
-log = logging.getLogger("rover_drive")
+log = logging.getLogger("server")
 
 
 def failure_kind(exc: BaseException) -> str:

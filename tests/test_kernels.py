@@ -1,4 +1,4 @@
-"""Each compiled kernel (kernels.py) equals the NumPy formula it replaces, bit for bit."""
+"""Each compiled kernel (compiled/kernels.py) equals the NumPy formula it replaces, bit for bit."""
 from __future__ import annotations
 
 import cv2
