@@ -2,7 +2,7 @@
 
 * A registered name: ``report`` (the default, the report's faithful autopilot) or ``explorer``.
 * ``package.module:Class``: any importable class (the project root and the current folder are
-  on ``sys.path``), e.g. ``--autopilot tests.example_autopilot:WallFollower``.
+  on ``sys.path``), e.g. ``--autopilot examples.wall_follower:WallFollower``.
 * ``path/to/file.py:Class``: a class in a file, imported under the file's stem.
 
 The class must have the protocol's ``create``, ``step`` and ``summary`` (``autopilots.base``);

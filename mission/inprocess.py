@@ -96,6 +96,7 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
         "collisions": info["collisions"],
         "frozen_forever": info["frozen_forever"],
         "pickups_requested": info["pickups_requested"],
+        "bad_frames": summary.get("bad_frames"),
         "wall_time": round(wall, 2),
         "speedup": round(sim.time / wall, 1) if wall > 0 else None,
         "work_ms_median": summary.get("work_ms_median"),

@@ -1,0 +1,1 @@
+"""Examples of plug-in autopilots (``--autopilot examples.wall_follower:WallFollower``)."""
