@@ -50,6 +50,18 @@ def load_samples(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return points[:, 0], points[:, 1]
 
 
+def recorded_telemetry(frame, samples: tuple | None) -> dict[str, str]:
+    """The telemetry Unity would have sent for a recorded frame: its pose, speed, commands and
+    JPEG, the samples still to find (``samples``: x and y arrays, m), in Unity's format."""
+    from roversim.wire import telemetry_dict
+
+    points = [] if samples is None else [(float(x), float(y)) for x, y in zip(*samples)]
+    return telemetry_dict(steering_angle=frame.steer, throttle=frame.throttle, brake=frame.brake,
+                          speed=frame.speed, x=frame.x, y=frame.y, pitch=frame.pitch,
+                          yaw=frame.yaw, roll=frame.roll, near_sample=False, picking_up=False,
+                          samples=points, image_jpeg=frame.image_path.read_bytes())
+
+
 def count_rock_blobs(worldmap: np.ndarray) -> int:
     """Connected groups (8-neighbour) of rock cells on the world map."""
     rock = (worldmap[:, :, 1] > 0).astype(np.uint8)
@@ -58,24 +70,35 @@ def count_rock_blobs(worldmap: np.ndarray) -> int:
 
 def replay(dataset: Path, ground_truth: np.ndarray, samples: tuple | None = None,
            video: Path | None = None, video_fps: float = 25.0, snapshot: Path | None = None,
-           progress: bool = True, autopilot: str = "report") -> tuple[dict, RoverState]:
+           progress: bool = True, autopilot: str = "report",
+           fps: float = 25.0) -> tuple[dict, RoverState]:
     """Run perception over every frame of ``dataset``; return (report, final state).
 
     ``autopilot`` picks the mapping: ``"report"`` is the report's ``perception_step``
     (Listing 10's world map); ``"explorer"`` is the explorer autopilot's evidence grid
     (``explorer.mapping.EvidenceGrid``) fed with the same segmentation at the logged poses.
+    Anything else is a plug-in autopilot (``module:Class`` or ``file.py:Class``, see
+    ``autopilots.registry``): every recorded frame is handed to its ``step`` as the telemetry
+    Unity would have sent at the logged pose (``now`` = frame / ``fps``), and its
+    ``rover.worldmap`` is scored.
     """
-    if autopilot not in ("report", "explorer"):
-        raise ValueError(f"unknown autopilot {autopilot!r}")
-    grid = None
+    grid = pilot = None
     if autopilot == "explorer":
         from explorer.mapping import EvidenceGrid
 
         grid = EvidenceGrid()
+    elif autopilot != "report":
+        from autopilots.registry import create_autopilot
+
+        pilot = create_autopilot(autopilot, ground_truth, name="replay", fps=fps)
+        if not isinstance(getattr(pilot, "rover", None), RoverState):
+            raise ValueError(f"autopilot {autopilot!r} keeps no RoverState (rover) whose map "
+                             "could be scored; subclass autopilots.RoverAutopilot")
     frames = read_recording(dataset)
     if not frames:
         raise ValueError(f"{dataset}/robot_log.csv has no frames")
-    rover = RoverState(ground_truth=ground_truth, samples_pos=samples)
+    rover = RoverState(ground_truth=ground_truth, samples_pos=samples) if pilot is None \
+        else pilot.rover
     writer = VideoWriter(video, video_fps) if video else None
     iterator = iter_recording_images(frames)
     if progress:
@@ -83,10 +106,15 @@ def replay(dataset: Path, ground_truth: np.ndarray, samples: tuple | None = None
 
         iterator = tqdm(iterator, total=len(frames), unit="frame", desc="replay")
     try:
-        for frame, image in iterator:
-            rover.img, rover.pos, rover.yaw = image, (frame.x, frame.y), frame.yaw
-            rover.pitch, rover.roll, rover.vel = frame.pitch, frame.roll, frame.speed
-            if grid is None:
+        for index, (frame, image) in enumerate(iterator):
+            if pilot is not None:
+                pilot.step(recorded_telemetry(frame, samples), now=index / fps)
+            else:
+                rover.img, rover.pos, rover.yaw = image, (frame.x, frame.y), frame.yaw
+                rover.pitch, rover.roll, rover.vel = frame.pitch, frame.roll, frame.speed
+            if pilot is not None:
+                pass  # the autopilot mapped the frame in step()
+            elif grid is None:
                 perception_step(rover)
             else:
                 _, nav, obstacles, rock = segment(image)
@@ -134,9 +162,11 @@ def main(argv: list[str] | None = None) -> int:
                              "simulator's recording rate)")
     parser.add_argument("--snapshot", type=Path, default=None,
                         help="write the final map view (PNG) here")
-    parser.add_argument("--autopilot", choices=("report", "explorer"), default="report",
-                        help="whose mapping: 'report' (Listing 10, default) or 'explorer' (the "
-                             "explorer autopilot's evidence grid over the logged poses)")
+    parser.add_argument("--autopilot", default="report", metavar="NAME|module:Class",
+                        help="whose mapping: 'report' (Listing 10, default), 'explorer' (the "
+                             "explorer autopilot's evidence grid over the logged poses), or a "
+                             "plug-in autopilot (module:Class or file.py:Class) that gets every "
+                             "frame as a telemetry at its logged pose and whose map is scored")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     args = parser.parse_args(argv)
@@ -159,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         report, _ = replay(args.dataset, ground_truth, samples, video=args.video,
                            video_fps=args.video_fps, snapshot=args.snapshot,
                            progress=not args.no_progress and sys.stderr.isatty(),
-                           autopilot=args.autopilot)
+                           autopilot=args.autopilot, fps=args.video_fps)
     except (OSError, ValueError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2

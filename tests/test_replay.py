@@ -70,3 +70,25 @@ def test_bad_samples_file_is_an_error(tmp_path, bad):
     path.write_text(bad)
     with pytest.raises(ValueError):
         replay.load_samples(path)
+
+
+def test_a_plug_in_autopilot_replays_each_frame_as_unitys_telemetry():
+    """A plug-in gets every recorded frame through ``step`` at its logged pose: the report's
+    autopilot run that way builds exactly the map of the built-in replay."""
+    dataset = REPO / "tests" / "fixtures" / "sim_run"
+    truth = load_ground_truth(dataset / "map_bw.png")
+    samples = replay.load_samples(dataset / "samples.json")
+    built_in, rover = replay.replay(dataset, truth, samples, progress=False)
+    plugged, pilot_rover = replay.replay(dataset, truth, samples, progress=False,
+                                         autopilot="autopilots.report:ReportAutopilot")
+    assert plugged == built_in and built_in["mapped_percent"] > 0
+    assert (pilot_rover.worldmap == rover.worldmap).all()
+    assert pilot_rover.samples_to_find == len(samples[0])  # the samples reached the telemetry
+
+
+def test_cli_refuses_an_unknown_autopilot(tmp_path):
+    done = subprocess.run([sys.executable, str(REPO / "replay.py"),
+                           str(REPO / "tests" / "fixtures" / "sim_run"), "--no-progress",
+                           "--autopilot", "no_such_module_xyz:Pilot"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "no_such_module_xyz" in done.stderr
