@@ -62,8 +62,8 @@ class LiveView:
         """Observer of every answered telemetry: keep references, extend the track."""
         if self._previous is not None:
             self._previous(autopilot, data, event)
-        rover = autopilot.rover
-        if rover.pos is None:
+        rover = getattr(autopilot, "rover", None)  # a plug-in without one is not shown
+        if rover is None or rover.pos is None:
             return
         view = self.rovers.get(autopilot.name)
         if view is None or view["autopilot"] is not autopilot:

@@ -93,8 +93,8 @@ class VideoHook:
 
         from formats.recording import compose_video_frame
 
-        frame = autopilot.last_frame
-        if autopilot.telemetry is None or frame is self._last_frame:
+        frame = getattr(autopilot, "last_frame", None)
+        if getattr(autopilot, "telemetry", None) is None or frame is self._last_frame:
             return
         self._last_frame = frame
         rover = autopilot.rover
@@ -112,12 +112,20 @@ def quiet_autopilot_logs() -> None:
         logging.getLogger(name).setLevel(logging.WARNING)
 
 
+def _percent(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f} %"
+
+
+def _or_dash(value: Any) -> str:
+    return "-" if value is None else str(value)
+
+
 def format_table(report: dict) -> str:
     """The human-readable summary of a mission report."""
     rows = [
-        ("mapped", f"{report['mapped_percent']:.1f} %"),
-        ("fidelity", f"{report['fidelity_percent']:.1f} %"),
-        ("rocks located", f"{report['rocks_located']} / {report['samples_total']}"),
+        ("mapped", _percent(report["mapped_percent"])),
+        ("fidelity", _percent(report["fidelity_percent"])),
+        ("rocks located", f"{_or_dash(report['rocks_located'])} / {report['samples_total']}"),
         ("rocks collected", f"{report['rocks_collected']}"),
         ("simulated time", f"{report['sim_time']:.1f} s"),
         ("distance driven", f"{report['distance_driven']:.1f} m"),
@@ -230,7 +238,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
             if bar is not None:
                 bar.n = min(sim.time, args.duration)
                 bar.set_postfix_str(progress_postfix(
-                    autopilot.stats, sim.samples_collected,
+                    getattr(autopilot, "stats", None), sim.samples_collected,
                     autopilot if autopilot.completed else None), refresh=True)
 
     def on_answer(pilot: Any) -> None:
@@ -337,7 +345,7 @@ def run_mission(args: argparse.Namespace) -> dict:
                     log.exception("progress listener failed")
             if bar is not None and "sim_time" in progress:
                 stats = next(iter(server.autopilots.values()), None)
-                stats = stats.stats if stats is not None else None
+                stats = getattr(stats, "stats", None)
                 bar.n = min(progress["sim_time"], args.duration)
                 bar.set_postfix_str(progress_postfix(
                     stats, progress.get("samples_collected", 0), completion.autopilot),
@@ -397,10 +405,12 @@ def mission_report(args: argparse.Namespace, autopilot: Any, sim_report: dict, p
         warnings.append(f"simulator stopped early: {sim_report.get('stop_reason', returncode)}")
     sim_time = float(sim_report.get("sim_time", progress.get("sim_time", 0.0)))
     report = {
-        "mapped_percent": summary["mapped_percent"],
-        "fidelity_percent": summary["fidelity_percent"],
-        "rocks_located": summary["rocks_located"],
-        "rocks_collected": int(sim_report.get("samples_collected", summary["rocks_collected"])),
+        # None when the autopilot does not score its map (a plug-in without a RoverState)
+        "mapped_percent": summary.get("mapped_percent"),
+        "fidelity_percent": summary.get("fidelity_percent"),
+        "rocks_located": summary.get("rocks_located"),
+        "rocks_collected": int(sim_report.get("samples_collected",
+                                              summary.get("rocks_collected", 0))),
         "samples_total": samples_total(autopilot, sim_report),
         "sim_time": sim_time,
         "distance_driven": float(sim_report.get("distance_driven", progress.get("distance", 0.0))),
@@ -443,9 +453,10 @@ def mission_report(args: argparse.Namespace, autopilot: Any, sim_report: dict, p
         "record": str(args.record) if args.record else None,
         "warnings": warnings,
     }
-    report["passes_udacity_bar"] = (report["mapped_percent"] >= 40
-                                    and report["fidelity_percent"] >= 60
-                                    and report["rocks_located"] >= 1)
+    report["passes_udacity_bar"] = (report["mapped_percent"] is not None
+                                    and report["mapped_percent"] >= 40
+                                    and (report["fidelity_percent"] or 0) >= 60
+                                    and (report["rocks_located"] or 0) >= 1)
     return report
 
 

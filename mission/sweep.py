@@ -365,8 +365,8 @@ def run_line(report: dict) -> str:
     head = f"{report['world']:10s} seed {report['seed']:<3} {report['transport']:10s}"
     if "error" in report:
         return f"{head} FAILED: {report['error']}"
-    line = (f"{head} mapped {report['mapped_percent']:5.1f} %  fidelity "
-            f"{report['fidelity_percent']:5.1f} %  located {report['rocks_located']}  collected "
+    line = (f"{head} mapped {_fmt(report['mapped_percent']):>5} %  fidelity "
+            f"{_fmt(report['fidelity_percent']):>5} %  located {_fmt(report['rocks_located'])}  collected "
             f"{report['rocks_collected']}/{report['samples_total']}  driven "
             f"{report['distance_driven']:6.1f} m  stuck {report['time_stuck']:5.1f} s  from start "
             f"{report['distance_from_start']:5.1f} m  {report['speedup']:.2f}x real time")

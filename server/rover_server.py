@@ -131,7 +131,9 @@ class RoverServer:
         event, payload = autopilot.step(data)
         payload = self._check_ground_truth(sid, autopilot, event, payload)
         self.sio.emit(event, payload, room=sid)
-        if self.recorder is not None and event == "data" and autopilot.telemetry is not None:
+        if (self.recorder is not None and event == "data"
+                and getattr(autopilot, "telemetry", None) is not None
+                and getattr(autopilot, "rover", None) is not None):
             self._record(autopilot)
         if self.on_step is not None:
             try:
@@ -147,8 +149,9 @@ class RoverServer:
             if check is None:
                 check = self.truth_checks[sid] = ground_truth_check.GroundTruthCheck(
                     self.ground_truth)
-            if autopilot.telemetry is not None:
-                reason = check.observe(autopilot.telemetry.pos)
+            telemetry = getattr(autopilot, "telemetry", None)
+            if telemetry is not None:
+                reason = check.observe(telemetry.pos)
                 if reason is not None and self.truth_misfit is None:
                     self.truth_misfit = reason
                     log.warning("%s: %s", autopilot.name, ground_truth_check.misfit_message(
@@ -177,7 +180,8 @@ class RoverServer:
             self.record_errors.succeeded(self.recorder.folder)
 
     def _snapshot(self, autopilot: Any) -> None:
-        if not self.snapshots or autopilot.rover.pos is None:
+        rover = getattr(autopilot, "rover", None)
+        if not self.snapshots or (rover is not None and rover.pos is None):
             return
         prefix = "" if autopilot.name == "rover" else f"{autopilot.name}_"
         try:

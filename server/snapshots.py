@@ -44,11 +44,16 @@ def save_snapshot(autopilot: Any, directory: Path, prefix: str = "") -> Path:
     float32 world map, [y, x, (obstacle, rock, navigable)]) and
     ``<prefix>stats.json`` (its ``summary()``), each atomically. Returns the PNG path.
 
-    ``autopilot`` needs a ``rover`` (``supporting_functions.RoverState``) whose ``worldmap`` is
-    in the starter's format, as every ``autopilots.RoverAutopilot`` has."""
+    The map files need the autopilot's ``rover`` (``supporting_functions.RoverState``, its
+    ``worldmap`` in the starter's format), as every ``autopilots.RoverAutopilot`` has; a plug-in
+    without one gets ``stats.json`` alone, and its path is returned."""
     import cv2
 
     directory.mkdir(parents=True, exist_ok=True)
+    summary = json.dumps(autopilot.summary(), indent=2).encode()
+    if getattr(autopilot, "rover", None) is None:
+        _atomic_write(directory / f"{prefix}stats.json", lambda f: f.write(summary))
+        return directory / f"{prefix}stats.json"
     view = map_view(autopilot.rover)
     ok, png = cv2.imencode(".png", cv2.cvtColor(view, cv2.COLOR_RGB2BGR))
     if not ok:
@@ -60,6 +65,5 @@ def save_snapshot(autopilot: Any, directory: Path, prefix: str = "") -> Path:
     npy = io.BytesIO()
     np.save(npy, autopilot.rover.worldmap)
     _atomic_write(directory / f"{prefix}worldmap.npy", lambda f: f.write(npy.getbuffer()))
-    summary = json.dumps(autopilot.summary(), indent=2).encode()
     _atomic_write(directory / f"{prefix}stats.json", lambda f: f.write(summary))
     return png_path
