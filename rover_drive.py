@@ -29,6 +29,7 @@ from autopilots.registry import autopilot_class, autopilot_options
 from autopilots.report import warm_up
 from safeguards import ground_truth_check
 from server import RoverServer, start_up
+from server.rover_server import PortInUse
 from server.options import DEFAULT_HOST, DEFAULT_PORT, build_parser  # noqa: F401 (re-exported)
 from supporting_functions import load_ground_truth
 
@@ -74,8 +75,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         sock = server.listen(args.host, args.port)
+    except PortInUse as exc:
+        log.error("%s", exc.strerror)
+        server.close()
+        return 2
     except OSError as exc:
         log.error("cannot listen on %s:%d: %s", args.host, args.port, exc)
+        server.close()
         return 2
     log.info("autopilot listening on %s:%d; choose Autonomous Mode in the simulator",
              args.host, args.port)

@@ -129,7 +129,8 @@ def format_table(report: dict) -> str:
         ("rocks collected", f"{report['rocks_collected']}"),
         ("simulated time", f"{report['sim_time']:.1f} s"),
         ("distance driven", f"{report['distance_driven']:.1f} m"),
-        ("time stuck", f"{report['time_stuck']:.1f} s"),
+        ("time stuck", f"{report['time_stuck']:.1f} s (commanded to move, neither moving nor "
+                       "turning)"),
         ("distance from start", f"{report['distance_from_start']:.1f} m"),
         ("frames / telemetries", f"{report['frames']} / {report['telemetries_sent']}"),
         ("wall time", f"{report['wall_time']:.1f} s ({report['speedup']:.1f}x real time)"),
@@ -145,11 +146,15 @@ def format_table(report: dict) -> str:
     return "\n".join(["mission report", *lines])
 
 
-def progress_postfix(stats: Any, collected: int, completed: Any = None) -> str:
+def progress_postfix(stats: Any, collected: int, completed: Any = None,
+                     stuck: float | None = None) -> str:
     """The progress bar's figures: the autopilot's scores (``MapStats`` or None), the samples
-    collected and, once an autopilot reports completion, when and whether it is home."""
+    collected, the time stuck (s commanded to move without moving) and, once an autopilot
+    reports completion, when and whether it is home."""
     text = (f"mapped {stats.mapped:.1f}% fidelity {stats.fidelity:.1f}% located {stats.located} "
             if stats else "") + f"collected {collected}"
+    if stuck is not None:
+        text += f" stuck {stuck:.0f} s"
     if completed is not None:
         summary = completed.summary()
         text += (f" complete at {summary.get('completed_at') or 0:.0f} s"
@@ -239,7 +244,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
                 bar.n = min(sim.time, args.duration)
                 bar.set_postfix_str(progress_postfix(
                     getattr(autopilot, "stats", None), sim.samples_collected,
-                    autopilot if autopilot.completed else None), refresh=True)
+                    autopilot if autopilot.completed else None, sim.time_stuck), refresh=True)
 
     def on_answer(pilot: Any) -> None:
         if video is not None:
@@ -285,8 +290,9 @@ def run_mission(args: argparse.Namespace) -> dict:
     output = Path(args.snapshots or DEFAULT_OUTPUT)
     output.mkdir(parents=True, exist_ok=True)
     truth = world_ground_truth(args.world, args.generate)
+    # The ground truth is the world roversim drives: no misfit check (it is for Unity).
     server = RoverServer(truth, snapshots=output, snapshot_every=args.snapshot_every,
-                         autopilot=args.autopilot,
+                         autopilot=args.autopilot, check_ground_truth=False,
                          autopilot_options=autopilot_options(autopilot_class(args.autopilot),
                                                              args.fps, args.time_budget))
     video = VideoHook(args.video, args.fps) if args.video else None
@@ -348,8 +354,8 @@ def run_mission(args: argparse.Namespace) -> dict:
                 stats = getattr(stats, "stats", None)
                 bar.n = min(progress["sim_time"], args.duration)
                 bar.set_postfix_str(progress_postfix(
-                    stats, progress.get("samples_collected", 0), completion.autopilot),
-                    refresh=True)
+                    stats, progress.get("samples_collected", 0), completion.autopilot,
+                    progress.get("time_stuck")), refresh=True)
         returncode = proc.wait()
         cpu1 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     finally:

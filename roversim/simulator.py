@@ -143,7 +143,11 @@ class RoverSim:
     NEAR_OFFSET = 0.843  #: m ahead of the rover origin (capsule base, rover-local z)
     NEAR_RADIUS = 0.5  #: m, capsule radius; + sample radius gives the horizontal reach
     SAMPLE_DIAMETER = (0.13, 0.20)  #: m, uniform
-    STUCK_SPEED = 0.05  #: m/s; info['time_stuck'] counts time with |throttle|>0 and |speed| below
+    #: info['time_stuck'] counts every frame in which the rover is commanded to move (throttle,
+    #: or a turn in place: steer at zero throttle, brake and speed) and neither moves faster than
+    #: STUCK_SPEED (m/s) nor turns faster than STUCK_YAW_RATE (deg/s); not while picking up.
+    STUCK_SPEED = 0.05
+    STUCK_YAW_RATE = 1.0
 
     def __init__(
         self,
@@ -309,14 +313,20 @@ class RoverSim:
             th, br, st = self.command
             self.applied = (th, br, max(-15.0, min(15.0, st)))
         th, br, st = self.applied
+        x0, y0, yaw0 = self.dynamics.x, self.dynamics.y, self.dynamics.yaw
+        kinematic = self.dynamics.kinematic
+        commanded = th != 0.0 or (st != 0.0 and br == 0.0 and self.dynamics.speed ** 2 < 0.1)
         res = self.dynamics.step(th, br, st, self.dt)
         self.frame += 1
         self.time = self.frame * self.dt
         self.distance += res.distance
         self.collisions += int(res.collision_started)
         self.collision_substeps += res.collisions
-        if abs(th) > 0 and abs(self.dynamics.speed) < self.STUCK_SPEED and not self.dynamics.kinematic:
-            self.time_stuck += self.dt
+        if commanded and not kinematic and not self.dynamics.kinematic and not self.picking_up:
+            moved = math.hypot(self.dynamics.x - x0, self.dynamics.y - y0)
+            turned = abs((self.dynamics.yaw - yaw0 + 180.0) % 360.0 - 180.0)
+            if moved < self.STUCK_SPEED * self.dt and turned < self.STUCK_YAW_RATE * self.dt:
+                self.time_stuck += self.dt
         if self.picking_up and self._pickup_sample is not None and self.time >= self._pickup_start + self.PICKUP_SECONDS - 1e-9:
             self.samples = [s for s in self.samples if s is not self._pickup_sample]
             self._pickup_sample = None

@@ -27,6 +27,10 @@ from .snapshots import save_snapshot
 log = logging.getLogger("server")
 
 
+class PortInUse(OSError):
+    """The port to listen on is taken by another process."""
+
+
 class RoverServer:
     """Socket.IO server (python-socketio + Flask, eventlet) driving simulator rovers.
 
@@ -38,7 +42,7 @@ class RoverServer:
     def __init__(self, ground_truth: np.ndarray, image_folder: Path | None = None,
                  snapshots: Path | None = None, snapshot_every: float | None = None,
                  autopilot: str = DEFAULT_AUTOPILOT, ground_truth_path: Path | None = None,
-                 autopilot_options: dict | None = None):
+                 autopilot_options: dict | None = None, check_ground_truth: bool = True):
         from flask import Flask
         import socketio
 
@@ -57,6 +61,8 @@ class RoverServer:
         self.ground_truth_path = ground_truth_path
         self.truth_checks: dict[str, ground_truth_check.GroundTruthCheck] = {}
         self.truth_misfit: str | None = None  # logged once per server
+        # Off where the ground truth is known to be the world driven (roversim's own map).
+        self.check_ground_truth = check_ground_truth
         if image_folder is not None:  # the recording notes what it is scored against
             ground_truth_check.write_note(Path(image_folder), ground_truth_path, ground_truth)
         self.snapshot_errors = WriteErrors("snapshot")
@@ -129,7 +135,8 @@ class RoverServer:
     def on_telemetry(self, sid, data=None):
         autopilot = self._driving(sid)
         event, payload = autopilot.step(data)
-        payload = self._check_ground_truth(sid, autopilot, event, payload)
+        if self.check_ground_truth:
+            payload = self._check_ground_truth(sid, autopilot, event, payload)
         self.sio.emit(event, payload, room=sid)
         if (self.recorder is not None and event == "data"
                 and getattr(autopilot, "telemetry", None) is not None
@@ -210,12 +217,23 @@ class RoverServer:
 
     # Serving -------------------------------------------------------------- #
     def listen(self, host: str, port: int):
-        """Bind the listening socket (raises OSError if the port is taken)."""
+        """Bind the listening socket; raises ``PortInUse`` (an OSError) if the port is taken.
+
+        Without ``SO_REUSEPORT`` (eventlet sets it by default): with it, a second server on the
+        same port would start listening too, and the simulator's connection would go to either.
+        """
+        import errno
         import socket
 
         import eventlet
 
-        sock = eventlet.listen((host, port))
+        try:
+            sock = eventlet.listen((host, port), reuse_port=False)
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise PortInUse(errno.EADDRINUSE, f"port {port} is in use on {host} (another "
+                                "server is listening there; stop it or choose --port)") from exc
+            raise
         # Replies go out as several writes in a row (3 chains per frame with
         # the simulator): without TCP_NODELAY, Nagle's algorithm holds each
         # last segment until the peer's delayed ACK, ~40 ms. Accepted sockets

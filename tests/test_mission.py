@@ -151,3 +151,16 @@ def test_explorer_mission_ends_when_the_explorer_completes(tmp_path):
     assert report["sim_time"] == pytest.approx(report["completed_at"], abs=0.5)
     assert report["distance_from_start"] <= 3.0
     assert "mission completed at" in stderr and report["warnings"] == []
+
+
+def test_no_ground_truth_warning_in_sim_where_the_truth_is_the_world(tmp_path):
+    """A world of our own that starts where Unity always starts (99.67, 85.589): a server facing
+    Unity would warn that its map is not Udacity's; in --sim the ground truth is the world
+    driven, so there is nothing to warn about."""
+    from conftest import square_map_png
+
+    world = square_map_png(tmp_path)
+    report, stderr = run_mission(tmp_path, "--world", str(world), "--start", "99.67", "85.589",
+                                 "--duration", "2")
+    assert report["completed"] and report["warnings"] == []
+    assert "ground truth" not in stderr.lower() and "Udacity's map" not in stderr

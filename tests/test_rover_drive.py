@@ -442,3 +442,22 @@ def test_warm_up_runs_the_pipeline():
     from supporting_functions import DEFAULT_GROUND_TRUTH, load_ground_truth
 
     assert warm_up(load_ground_truth(DEFAULT_GROUND_TRUTH)) >= 0
+
+
+def test_a_second_server_on_a_taken_port_exits_with_a_clear_error(tmp_path, ground_truth_png):
+    """eventlet's listen sets SO_REUSEPORT by default: two servers would both listen and the
+    simulator's connection would go to either. The second must refuse instead."""
+    first = ServerProcess(ground_truth=ground_truth_png, cwd=tmp_path)
+    try:
+        second = subprocess.run(
+            [sys.executable, str(REPO / "rover_drive.py"), "--host", "127.0.0.1", "--port",
+             str(first.port), "--ground-truth", str(ground_truth_png)],
+            cwd=tmp_path, capture_output=True, text=True, timeout=120)
+        assert second.returncode == 2
+        assert f"port {first.port} is in use" in second.stderr
+        # The first one still serves the simulator.
+        client = UnityLikeClient(first.url)
+        client.send_event("telemetry", telemetry(jpeg_b64(corridor_frame())))
+        client.ws.close()
+    finally:
+        first.stop()

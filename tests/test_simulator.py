@@ -179,3 +179,35 @@ def test_info_ground_truth(world):
         assert key in info
     assert info["sim_time"] == pytest.approx(2.0)
     assert info["distance"] > 0.5 or info["collisions"] > 0
+
+
+def test_time_stuck_counts_commanded_motion_that_neither_moves_nor_turns(world):
+    """Honest 'time stuck': a turn in place that turns is not stuck, one whose yaw does not
+    change is (the report's rover wedged in a channel, steering -15 at zero throttle), and so is
+    throttle that does not move the rover; no command, no stuck time."""
+    sim = make(world)
+    sim.reset(seed=7, yaw=0.0)
+    for _ in range(30):
+        _, info = sim.step(0.0, 0.0, 15.0)  # a free turn in place
+    assert info["yaw"] != 0.0 and info["time_stuck"] == 0.0
+    for _ in range(30):
+        _, info = sim.step(0.0, 10.0, 0.0)  # braked, nothing commanded
+    assert info["time_stuck"] == 0.0
+
+    real_step = sim.dynamics.step
+
+    def wedged(throttle, brake, steer, dt):  # the body cannot move: it is put back each frame
+        d = sim.dynamics
+        pose = (d.x, d.y, d.yaw)
+        result = real_step(throttle, brake, steer, dt)
+        d.x, d.y, d.yaw = pose
+        d.v = 0.0
+        return result
+
+    sim.dynamics.step = wedged
+    for _ in range(30):
+        _, info = sim.step(0.0, 0.0, -15.0)  # commands a turn in place, the yaw does not move
+    assert info["time_stuck"] == pytest.approx(30 * sim.dt)
+    for _ in range(30):
+        _, info = sim.step(0.5, 0.0, 0.0)  # throttle, no motion
+    assert info["time_stuck"] == pytest.approx(60 * sim.dt)
