@@ -106,7 +106,8 @@ class TerrainAudit:
     DRIVE_SECONDS = 6.0  #: at most, straight ahead until a contact
     REVERSE_SECONDS = 1.5
     REVERSE_MIN_M = 0.2
-    GRAZE_DEG = 20.0  #: heading into the wall
+    GRAZE_DEG = 20.0  #: heading into the wall, aimed
+    GRAZE_MAX_DEG = 30.0  #: into the wall met at the contact, at most, for a brush
     GRAZE_SECONDS = 3.0
     GRAZE_MIN_M = 0.5
     NEAR_WALL_M = 0.6  #: graze poses: room disc within this much of touching
@@ -125,9 +126,11 @@ class TerrainAudit:
         self.reach = self.dyn._footprint_reach + self.ROOM_MARGIN
         self.rng = np.random.default_rng(seed)
         self._spawn_disc, self._spawn_channel = self._spawn_zones(self._spawn_carving())
-        # the wall's outward normal: the gradient of the (smoothed) clearance, per fine cell
-        smooth = ndimage.gaussian_filter(self.clear, 0.3 * self.fine)
-        self._grad_y, self._grad_x = np.gradient(smooth)
+        # the walls' normal, pointing into the floor: the gradient of the floor's smoothed
+        # signed distance field (its own, so that the audit measures any dynamics alike)
+        outside = ndimage.distance_transform_edt(~floor) / self.fine
+        sdf = ndimage.gaussian_filter((self.clear - outside).astype(np.float32), 0.3 * self.fine)
+        self._grad_y, self._grad_x = np.gradient(sdf)
 
     # ------------------------------------------------------------------ classification
     def _spawn_carving(self) -> np.ndarray:
@@ -135,7 +138,8 @@ class TerrainAudit:
         from .camera import Renderer
 
         args = (self.fine, Renderer.OUTLINE_SMOOTH, Renderer.FLOOR_GROW)
-        with_spawns = self.world.fine_floor(*args, Renderer.SPAWN_CLEAR)[0]
+        with_spawns = self.world.fine_floor(*args, Renderer.SPAWN_CLEAR,
+                                            getattr(Renderer, "SPAWN_TURN_ROOM", 0.0))[0]
         without = self.world.fine_floor(*args, 0.0)[0]
         return self.dyn.nav & with_spawns & ~without
 
@@ -239,12 +243,33 @@ class TerrainAudit:
         if not contact:
             return False, None
         cx, cy, cyaw = self.dyn.x, self.dyn.y, self.dyn.yaw
+        # Only a brush counts: the heading within GRAZE_MAX_DEG of the wall met (its normal
+        # where the footprint touches it); a steeper contact may stop the rover, as in Unity.
+        normal = self._touched_normal(cx + 0.05 * math.cos(math.radians(cyaw)),
+                                      cy + 0.05 * math.sin(math.radians(cyaw)), cyaw)
+        if normal is None:
+            return False, None
+        into = -(math.cos(math.radians(cyaw)) * normal[0] + math.sin(math.radians(cyaw)) * normal[1])
+        if math.degrees(math.asin(max(-1.0, min(1.0, into)))) > self.GRAZE_MAX_DEG:
+            return False, None
         after, _, _ = self._run(0.5, 0.0, 0.0, self.GRAZE_SECONDS)
         if after >= self.GRAZE_MIN_M:
             return True, None
         self.dyn.reset(cx, cy, cyaw)
         blocker, where = self.classify(*self._contact_point())
         return True, Failure("graze", cx, cy, cyaw, blocker, where, (x, y, yaw))
+
+    def _touched_normal(self, x: float, y: float, yaw: float) -> tuple[float, float] | None:
+        """The mean wall normal where the footprint at this pose lies in blocked cells."""
+        pts, blocked = self.dyn._blocked(x, y, yaw)
+        if not blocked.any():
+            return None
+        h, w = self.dyn.nav.shape
+        col = np.clip((pts[blocked, 0] * self.fine).astype(int), 0, w - 1)
+        row = np.clip((pts[blocked, 1] * self.fine).astype(int), 0, h - 1)
+        nx, ny = float(self._grad_x[row, col].sum()), float(self._grad_y[row, col].sum())
+        n = math.hypot(nx, ny)
+        return None if n < 1e-9 else (nx / n, ny / n)
 
     def pickup_room(self) -> list[Failure]:
         """Spawn points from which no pickup pose has room to turn."""

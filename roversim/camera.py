@@ -129,6 +129,13 @@ class Renderer:
     MAX_DEPTH: ClassVar[float] = 160.0  # m, optical depth of the last march sample
     FLOOR_GROW: ClassVar[float] = 0.7  # m, the visible floor reaches this far past the nav edge
     SPAWN_CLEAR: ClassVar[float] = 0.6  # m, floor radius kept around every spawn point
+    # m: a spawn point deeper in black cells than the grown floor reaches is joined to the floor
+    # by a channel of this half-width, with a disc of this radius at its end: the rover's
+    # turning disc (RoverDynamics footprint reach 0.72 m) plus a margin
+    SPAWN_TURN_ROOM: ClassVar[float] = 0.9
+    # m: the floor grows into black cells by FLOOR_GROW but leaves every black region a core
+    # this thick (a wall between two canyons, the pinch between two staircase blocks)
+    WALL_CORE: ClassVar[float] = 0.8
     FOOT_RAMP: ClassVar[float] = 1.0  # m over which wall heights fade in beyond the floor edge
     # fog ([us] 5): ExponentialSquared, density 0.005, colour (0.545, 0.489, 0.448)
     FOG_DENSITY: ClassVar[float] = 0.005
@@ -215,7 +222,8 @@ class Renderer:
         """
         F = cls.FINE
         s = world.SIZE * F
-        nav, d_floor = world.fine_floor(F, cls.OUTLINE_SMOOTH, cls.FLOOR_GROW, cls.SPAWN_CLEAR)
+        nav, d_floor = world.fine_floor(F, cls.OUTLINE_SMOOTH, cls.FLOOR_GROW, cls.SPAWN_CLEAR,
+                                        cls.SPAWN_TURN_ROOM, cls.WALL_CORE)
         h = cv2.resize(world.height, (s, s), interpolation=cv2.INTER_LINEAR)
         rocks = cv2.resize(world.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
         ramp = np.clip((d_floor - cls.FLOOR_GROW) / cls.FOOT_RAMP, 0.0, 1.0)

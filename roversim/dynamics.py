@@ -39,7 +39,12 @@ Model (facts in ``../shared/docs/unity-simulator.md`` section 3, fitted numbers 
   (translation and/or rotation) is taken only if it does not increase the number of sample
   points that lie in blocked cells (non-navigable ``nav`` cells, outside the map, or inside a
   circular obstacle such as a rock sample). A rejected move sets ``v = 0`` (the rover stops
-  dead; throttling into a wall keeps it stuck, reversing away is accepted). A rotation that
+  dead; throttling into a wall keeps it stuck, reversing away is accepted). An oblique contact
+  slides: the move's part along the wall's tangent (the wall's normal is the gradient of the
+  floor's smoothed signed distance field at the touching points, so a rounded or slanting rock
+  face is met like a smooth mesh, not as a 1 m staircase) is taken, pushed out by up to
+  ``SLIDE_PUSH`` where the wall bulges, when it keeps at least ``MIN_SLIDE`` of the move; the
+  move's x-only and y-only parts are the fallback for axis-aligned cell walls. A rotation that
   would hit is still taken if it fits after a push of up to 2 * ``ROTATION_PUSH`` away from the
   touched cells (PhysX depenetration), so the rover can turn in place off a wall.
 * Attitude: pitch and roll are damped springs (integrated in the same 0.02 s substeps) driven
@@ -153,6 +158,8 @@ class RoverDynamics:
     FOOTPRINT_SPACING = 0.2  #: m, max spacing of the collision sample points
     ROTATION_PUSH = 0.02  #: m, push away from a wall that lets a blocked rotation happen
     MIN_SLIDE = 0.25  #: a blocked move slides along the wall if at least this part of it is tangential
+    SLIDE_PUSH = (0.0, 0.01, 0.02)  #: m pushed out along the wall's normal while sliding (depenetration)
+    NORMAL_SMOOTH = 0.25  #: m, smoothing of the signed distance field whose gradient is the wall normal
 
     def __init__(
         self,
@@ -172,6 +179,7 @@ class RoverDynamics:
         # farthest footprint point from the origin, plus a margin for rounding
         self._footprint_reach = float(np.hypot(self._footprint[:, 0], self._footprint[:, 1]).max()) + 0.01
         self._overlap_memo: tuple | None = None
+        self._normals: tuple[np.ndarray, np.ndarray] | None = None  # built on the first contact
         self.reset(x, y, yaw)
 
     # ------------------------------------------------------------------ state
@@ -302,20 +310,67 @@ class RoverDynamics:
         c = pts[blocked].mean(axis=0)
         return float(c[0]), float(c[1])
 
+    def normal_fields(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per cell of ``nav``: the x and y components of the gradient of the floor's signed
+        distance (m; > 0 on the floor), smoothed by ``NORMAL_SMOOTH``: it points out of the
+        walls into the floor. Built once (a second or less for a 1600 x 1600 floor)."""
+        if self._normals is None:
+            from scipy import ndimage
+
+            inside = ndimage.distance_transform_edt(self.nav)
+            outside = ndimage.distance_transform_edt(~self.nav)
+            sdf = ((inside - outside) / self.cells_per_m).astype(np.float32)
+            sdf = ndimage.gaussian_filter(sdf, self.NORMAL_SMOOTH * self.cells_per_m)
+            gy, gx = np.gradient(sdf)
+            self._normals = (gx.astype(np.float32), gy.astype(np.float32))
+        return self._normals
+
+    def wall_normal(self, x: float, y: float, yaw: float) -> tuple[float, float] | None:
+        """Unit normal (pointing into the floor) of the walls the footprint touches at a pose,
+        or None when it touches nothing on the floor map (obstacles only, or no contact)."""
+        if self.nav is None:
+            return None
+        pts, blocked = self._blocked(x, y, yaw)
+        if not blocked.any():
+            return None
+        gx, gy = self.normal_fields()
+        h, w = self.nav.shape
+        col = np.clip(np.floor(pts[blocked, 0] * self.cells_per_m).astype(int), 0, w - 1)
+        row = np.clip(np.floor(pts[blocked, 1] * self.cells_per_m).astype(int), 0, h - 1)
+        nx, ny = float(gx[row, col].sum()), float(gy[row, col].sum())
+        n = math.hypot(nx, ny)
+        if n < 1e-9:
+            return None
+        return nx / n, ny / n
+
     def _slide(self, new_x: float, new_y: float, new_yaw: float,
                old_ov: int) -> tuple[float, float, float] | None:
-        """Where a blocked move slides to along the grid walls, or None.
+        """Where a blocked move slides to along the wall, or None.
 
-        Tries the move's x-only and y-only parts (the wall-tangent part for the
-        axis-aligned cell walls). Returns (x, y, kept fraction of the speed):
-        the longer free part, if it keeps at least ``MIN_SLIDE`` of the move;
-        a head-on contact keeps nothing and stops the rover.
+        Tries the move's part along the touched wall's tangent (``wall_normal``), pushed out
+        along the normal by ``SLIDE_PUSH`` where needed, then the x-only and y-only parts (the
+        tangent of axis-aligned cell walls). Returns (x, y, kept fraction of the speed): the
+        longest free one that keeps at least ``MIN_SLIDE`` of the move; a head-on contact
+        keeps nothing and stops the rover.
         """
         dx, dy = new_x - self.x, new_y - self.y
         full = math.hypot(dx, dy)
         if full < 1e-12:
             return None
         best = None
+        normal = self.wall_normal(new_x, new_y, new_yaw)
+        if normal is not None:
+            nx, ny = normal
+            into = dx * nx + dy * ny
+            if into < 0.0:
+                tx, ty = dx - into * nx, dy - into * ny
+                part = math.hypot(tx, ty)
+                if part / full >= self.MIN_SLIDE:
+                    for push in self.SLIDE_PUSH:
+                        cx, cy = self.x + tx + push * nx, self.y + ty + push * ny
+                        if self.overlap(cx, cy, new_yaw) <= old_ov:
+                            best = (cx, cy, part)
+                            break
         for cx, cy, part in ((new_x, self.y, abs(dx)), (self.x, new_y, abs(dy))):
             if part / full >= self.MIN_SLIDE and (best is None or part > best[2]) \
                     and self.overlap(cx, cy, new_yaw) <= old_ov:

@@ -147,15 +147,22 @@ class World:
         return bool(self.nav[int(y), int(x)])
 
     @functools.lru_cache(maxsize=4)
-    def fine_floor(self, fine: int, smooth: float, grow: float, spawn_clear: float
-                   ) -> tuple[np.ndarray, np.ndarray]:
+    def fine_floor(self, fine: int, smooth: float, grow: float, spawn_clear: float,
+                   turn_room: float = 0.0, wall_core: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The floor as the rover meets it, at ``fine`` cells per metre: (floor, d_floor).
 
         The 1 m staircase of ``nav`` is rounded (Gaussian blur of ``smooth`` m), then grown by
         ``grow`` m into black cells (the real floor reaches up to 0.8 m into them: 13 % of the
-        logged test_dataset poses are there; boulders keep their size), plus a disc of
+        logged test_dataset poses are there; boulders keep their size) but never through a wall:
+        a black region keeps a core ``wall_core`` m thick (m; 0 = none), so a wall thinner than
+        ``2 * grow`` between two floors, or the diagonal pinch between two staircase blocks of
+        the map, is not opened into a sand-looking passage narrower than its walls allow; plus
+        a disc of
         ``spawn_clear`` m around every spawn point (samples lie up to 2 px into black cells),
-        joined to the nearest floor by a channel as wide where the grown floor does not reach it.
+        joined to the nearest floor where the grown floor does not reach it: a channel, and a disc
+        at its end, of radius ``turn_room`` (m; at least ``spawn_clear``), so that a rover that
+        drove in to pick the sample up can turn in place and drive out (Unity's rover turns
+        wherever its body has room; a channel as narrow as the sample disc trapped it).
         ``d_floor`` is each cell's distance (m) from the rounded floor before growing. Both the
         renderer (what the camera sees) and the dynamics (what the rover collides with) use it,
         so the rover is stopped where it sees a wall. Cached; read-only arrays.
@@ -165,7 +172,21 @@ class World:
         nav = cv2.GaussianBlur(nav, (0, 0), smooth * fine) > 0.5
         d_floor = cv2.distanceTransform((~nav).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / fine
         rocks = cv2.resize(self.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
-        nav |= (d_floor <= grow) & ~rocks
+        grown = d_floor <= grow
+        if wall_core > 0:
+            # Keep the middle of every black region the growth would eat: its skeleton, where
+            # the region is thinner than 2 * grow (deeper skeleton points are not reached),
+            # widened to wall_core. Skeleton spurs into rounded corners (closer than
+            # wall_core / 2 to the floor) are left out.
+            from skimage.morphology import skeletonize
+
+            half = wall_core / 2
+            skeleton = skeletonize(~nav) & (d_floor >= half) & (d_floor <= grow + half)
+            if skeleton.any():
+                near = cv2.distanceTransform((~skeleton).astype(np.uint8), cv2.DIST_L2,
+                                             cv2.DIST_MASK_PRECISE) / fine
+                grown &= near > half
+        nav |= grown & ~rocks
         spots = np.zeros((s, s), np.uint8)
         near = None
         for sx, sy in self.spawn_points:
@@ -180,7 +201,9 @@ class World:
             if near is None:
                 _, near = ndimage.distance_transform_edt(~nav, return_indices=True)
             ny, nx = near[0][centre[1], centre[0]], near[1][centre[1], centre[0]]
-            cv2.line(spots, centre, (int(nx), int(ny)), 1, thickness=max(1, int(2 * spawn_clear * fine)))
+            room = max(spawn_clear, turn_room)
+            cv2.circle(spots, centre, int(room * fine), 1, -1)
+            cv2.line(spots, centre, (int(nx), int(ny)), 1, thickness=max(1, int(2 * room * fine)))
         nav |= (spots > 0) & ~rocks
         nav.setflags(write=False)
         d_floor.setflags(write=False)

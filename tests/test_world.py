@@ -199,10 +199,12 @@ def test_spawn_points_deep_in_black_cells_are_joined_to_the_floor(tmp_path: Path
     spawn.write_text(json.dumps([[104.0, 100.0], [100.5, 80.0]]))  # 4 m into the wall; at its foot
     world = World.from_map_bw(path, spawn, start_pos=(80.0, 100.0))
     fine = 10
-    floor, _ = world.fine_floor(fine, Renderer.OUTLINE_SMOOTH, Renderer.FLOOR_GROW, Renderer.SPAWN_CLEAR)
+    floor, _ = world.fine_floor(fine, Renderer.OUTLINE_SMOOTH, Renderer.FLOOR_GROW, Renderer.SPAWN_CLEAR,
+                                Renderer.SPAWN_TURN_ROOM)
     labels, _ = ndimage.label(floor)
     room = labels[100 * fine, 80 * fine]
     assert labels[100 * fine, 104 * fine] == room  # joined to the room's floor
     width = floor[95 * fine:105 * fine, 102 * fine].sum() / fine  # the channel, 2 m from the room
-    assert 2 * Renderer.SPAWN_CLEAR - 0.2 <= width <= 2 * Renderer.SPAWN_CLEAR + 0.2
+    # wide enough for the rover to turn in place in it (one as narrow as the sample disc trapped it)
+    assert 2 * Renderer.SPAWN_TURN_ROOM - 0.2 <= width <= 2 * Renderer.SPAWN_TURN_ROOM + 0.2
     assert not floor[110 * fine, 104 * fine]  # the rest of the wall stays a wall
