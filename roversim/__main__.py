@@ -1,8 +1,9 @@
 """``python -m roversim``: run the headless rover simulator against an autopilot server.
 
 The simulator connects to the autopilot (e.g. ``python rover_drive.py``) like the Unity
-simulator in autonomous mode, runs lock-step for ``--duration`` simulated seconds and prints
-the final report as JSON on stdout. Exit codes: 0 = run completed (even if the rover did
+simulator in autonomous mode, runs lock-step (``--pace realtime``: on the wall clock, as
+Unity, ``--speed`` simulated seconds per wall second) for ``--duration`` simulated seconds and
+prints the final report as JSON on stdout. Exit codes: 0 = run completed (even if the rover did
 badly), 1 = run ended early (stall / disconnect), 2 = could not connect, 3 = bad arguments.
 """
 from __future__ import annotations
@@ -74,6 +75,14 @@ def build_parser() -> argparse.ArgumentParser:
                    "either way. Default: $ROVERSIM_PREDICT (which reaches the simulator of "
                    "rover_drive.py --sim), else on (on the idle 2-core machine a 60 s mission ran "
                    "5.5x real time with it, 4.2x without; two missions at once on 2 cores: the same)")
+    p.add_argument("--pace", choices=["lockstep", "realtime"], default="lockstep",
+                   help="lockstep (default): a frame advances once every outstanding telemetry is "
+                   "answered (deterministic, as fast as the server answers); realtime: the simulated "
+                   "clock follows the wall clock as in Unity, each chain sends the newest frame as "
+                   "soon as its answer arrived, and a slow server misses frames")
+    p.add_argument("--speed", type=float, default=None, metavar="K",
+                   help="with --pace realtime: simulated seconds per wall-clock second (default 1, as "
+                   "Unity; e.g. 4 for a fast Unity-like check)")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr (-vv for debug)")
     return p
 
@@ -84,6 +93,13 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=level, stream=sys.stderr, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if args.fps <= 0 or args.duration <= 0:
         print("--fps and --duration must be positive", file=sys.stderr)
+        return 3
+    if args.speed is not None and args.pace != "realtime":
+        print("--speed sets the real-time clock: use it with --pace realtime", file=sys.stderr)
+        return 3
+    speed = 1.0 if args.speed is None else args.speed
+    if not (math.isfinite(speed) and speed > 0):
+        print("--speed must be a positive number", file=sys.stderr)
         return 3
 
     from .client import SimClient
@@ -104,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
 
     last_second = [-1]
 
-    def on_frame(tel: dict[str, str], info: dict[str, Any]) -> None:
+    def on_frame(tel: dict[str, str] | None, info: dict[str, Any]) -> None:
         sec = int(math.floor(info["sim_time"] + 1e-9))
         if sec > last_second[0]:
             last_second[0] = sec
@@ -119,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
 
     client = SimClient(sim, args.host, args.port, connect_timeout=args.connect_timeout,
                        stall_timeout=args.stall_timeout,
-                       predict={"on": True, "off": False}.get(args.predict, "auto"))
+                       predict={"on": True, "off": False}.get(args.predict, "auto"),
+                       pace=args.pace, speed=speed)
     try:
         client.connect()
     except ConnectionError as exc:

@@ -15,7 +15,8 @@ Protocol as Unity does it:
   handler that throws (:class:`~roversim.wire.UnityHandlerError`) emits none (counted, logged);
   unknown events (``get_samples``) are ignored without a reply.
 
-Deterministic lock-step (our choice; Unity's real frame pacing is wall-clock): the simulation
+Two paces. ``pace="lockstep"`` (the default) is deterministic lock-step (our choice; Unity's
+real frame pacing is wall-clock): the simulation
 advances one frame once every outstanding telemetry has been answered, and the events handled
 meanwhile each get one telemetry of the *next* frame. From frame 1 on the first telemetry of a
 frame can go out at once and the others as soon as it is answered (``predict``; by
@@ -24,6 +25,23 @@ way, and the client renders the next frame ahead while the server works on the o
 are handled in the current frame; in frame 0 the client waits until ``connect_events`` such
 extra events arrived or ``connect_grace`` s of wall time passed, so the starter server yields
 3 chains per frame as with the real simulator.
+
+``pace="realtime"`` is Unity's pacing (:meth:`SimClient.run`, ``_run_realtime``): the simulated
+clock follows the wall clock, ``speed`` simulated seconds per wall-clock second; frame n is
+due at wall time ``t0 + n / (fps * speed)`` and the physics steps every frame (``1/fps`` s of
+simulated time, as in lock-step), late or not, while only the frames that go out in a
+telemetry are rendered. Each chain sends its next telemetry, of the frame current then, as
+soon as its answer arrived, and that answer's command applies to the frame current when it
+arrives; a chain whose answer comes back while its telemetry's frame is still current waits
+for the next frame (Unity emits at most one telemetry per chain per rendered frame, from its
+main loop). A slow autopilot misses frames, as in Unity.
+
+Answers are paired with telemetries in order (one connection, answered in order); the first
+``connect_events`` handled events are taken as the server's connect-time events (the starter's
+``data``), not answers. The report's ``answer_latency_ms_p50``/``_p99`` (sending a telemetry to
+handling its answer), ``telemetries_per_frame`` (answers per simulated frame, mean) and
+``frames_unanswered`` (frames during which no answer arrived) come from that pairing, at
+either pace.
 
 Transport: ``websocket-client`` does the opening handshake; the frames are then read and
 written here (:class:`_RawWebSocket`, RFC 6455 with :func:`~roversim.wire.ws_client_frame` /
@@ -39,6 +57,7 @@ unframing), ``handle`` (packet and command parsing, applying commands) and ``oth
 """
 from __future__ import annotations
 
+import collections
 import datetime as _dt
 import logging
 import math
@@ -60,7 +79,11 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["SimClient"]
 
-FrameCallback = Callable[[dict[str, str], dict[str, Any]], None]
+#: ``on_frame(telemetry, info)``; at ``pace="realtime"`` ``telemetry`` is None (the frames
+#: nobody is sent are not rendered)
+FrameCallback = Callable[[dict[str, str] | None, dict[str, Any]], None]
+
+PACES = ("lockstep", "realtime")  #: see the module docstring
 
 #: phases of ``timing_ms_per_frame`` in the report (see the module docstring)
 PHASES = ("dynamics", "render", "telemetry", "callback", "send", "wait", "receive", "handle", "predict",
@@ -201,6 +224,22 @@ class _RawWebSocket:
                 pass
 
 
+def _percentile(values: list[float], q: float) -> float | None:
+    """The ``q``-th percentile of ``values`` (linear interpolation, as NumPy's default);
+    None when there are none."""
+    if not values:
+        return None
+    s = sorted(values)
+    pos = (len(s) - 1) * q / 100.0
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (pos - lo)
+
+
+def _ms(seconds: float | None, digits: int = 3) -> float | None:
+    return None if seconds is None else round(seconds * 1e3, digits)
+
+
 def _recording_writer(folder: str | Path, separator: str) -> Any:
     from formats.recording import RecordingWriter
 
@@ -232,7 +271,8 @@ def _write_recording_extras(folder: Path, sim: Any) -> None:
 
 
 class SimClient:
-    """The simulator as a Socket.IO client of an autopilot server (lock-step, as fast as it answers).
+    """The simulator as a Socket.IO client of an autopilot server (lock-step, as fast as it
+    answers, or real time, as Unity).
 
     Args:
         sim: the simulator (its ``locale``/``separator`` also select the command culture).
@@ -257,7 +297,11 @@ class SimClient:
             default. ``"auto"`` times the frames both ways in blocks of ``PREDICT_BLOCK`` and
             keeps the faster (trying the other every ``PREDICT_EXPLORE`` blocks); under heavy
             load its measurements are too noisy to choose well. Which way a frame goes never
-            changes the run.
+            changes the run. Lock-step only.
+        pace: ``"lockstep"`` (deterministic, as fast as the server answers) or ``"realtime"``
+            (the simulated clock follows the wall clock, as Unity; see the module docstring).
+        speed: at ``pace="realtime"``, simulated seconds per wall-clock second (> 0; 1 = Unity,
+            more = faster Unity-like checks); ignored in lock-step.
     """
 
     HOLD_TIMEOUT = 0.5  #: s of wall time the other telemetries of a frame wait for the first's answer
@@ -276,6 +320,8 @@ class SimClient:
         connect_grace: float = 2.0,
         connect_events: int = 1,
         predict: bool | str = False,
+        pace: str = "lockstep",
+        speed: float = 1.0,
     ) -> None:
         self.sim = sim
         self.url = client_url(host, port)
@@ -288,6 +334,13 @@ class SimClient:
         if predict not in (True, False, "auto"):
             raise ValueError(f"predict must be True, False or 'auto', not {predict!r}")
         self.predict = predict
+        if pace not in PACES:
+            raise ValueError(f"pace must be one of {PACES}, not {pace!r}")
+        speed = float(speed)
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be a positive number of simulated s per wall s, not {speed!r}")
+        self.pace = pace
+        self.speed = speed
         self.ws: _RawWebSocket | None = None
         self._reset_counters()
 
@@ -302,6 +355,19 @@ class SimClient:
         self.invalid_packets = 0
         self.sent_frames: list[str] = []  # for tests / debugging (kept short)
         self.timing: dict[str, float] = dict.fromkeys(PHASES, 0.0)  # s, see PHASES
+        # pairing answers with telemetries (both paces; see the module docstring)
+        self._outstanding: collections.deque[tuple[float, int]] = collections.deque()  # (perf_counter s, frame)
+        self._connect_extras = max(0, int(self.connect_events))  # connect-time events still expected
+        self._answer_frame: int | None = None  # frame of the telemetry the last event answered
+        self.answers = 0  # handled events paired with a telemetry
+        self.latencies: list[float] = []  # s from sending a telemetry to handling its answer
+        self._answered_frames = 0  # distinct frames during which an answer arrived
+        self._last_answered = -1
+        self.frames_seen = 0  # distinct frames that went out in a telemetry
+        self._last_sent_frame = -1
+        # realtime only
+        self.frame_lateness: list[float] = []  # s each frame was advanced after its due time
+        self.clock_wall_time: float | None = None  # wall s from frame 0 to the last frame
 
     # ------------------------------------------------------------------ transport
     def connect(self) -> None:
@@ -330,6 +396,12 @@ class SimClient:
         t0 = time.perf_counter()
         self.ws.send_text(text, copies)
         self.timing["send"] += time.perf_counter() - t0
+        if text.startswith('42["telemetry"'):
+            frame = self.sim.frame
+            self._outstanding.extend([(t0, frame)] * copies)
+            if frame != self._last_sent_frame:
+                self._last_sent_frame = frame
+                self.frames_seen += 1
         for _ in range(copies):
             if len(self.sent_frames) < 200:
                 self.sent_frames.append(text if len(text) < 300 else text[:300] + "...")
@@ -366,7 +438,13 @@ class SimClient:
         writes a Udacity training-mode recording (``robot_log.csv`` + ``IMG/``) of every frame.
         Returns the report dict (see :meth:`report`). Raises ConnectionError if the first
         connection fails.
+
+        At ``pace="realtime"`` (:meth:`_run_realtime`) ``on_frame`` gets ``telemetry=None``
+        (frames are rendered only when sent) and the recording holds every frame that went out
+        in a telemetry (the frames the autopilot saw), once each.
         """
+        if self.pace == "realtime":
+            return self._run_realtime(duration_s, on_frame, record_dir)
         if self.ws is None:
             self.connect()
         assert self.ws is not None
@@ -546,10 +624,190 @@ class SimClient:
         timing["other"] = max(0.0, self.wall_time - sum(v for k, v in timing.items() if k != "other"))
         return self.report(start_xy)
 
+    def _run_realtime(
+        self,
+        duration_s: float,
+        on_frame: FrameCallback | None = None,
+        record_dir: str | Path | None = None,
+    ) -> dict[str, Any]:
+        """:meth:`run` at ``pace="realtime"``: Unity's pacing (see the module docstring).
+
+        The clock starts when the first telemetry goes out (``open`` #1). Before every message
+        is handled and whenever a frame is due, the simulation advances to the frame due at
+        that wall time, one physics step per frame however late. Then an answer's command is
+        applied to the current frame and its chain's next telemetry goes out at once (or, when
+        the frame it answered is still current, as soon as the next frame is due).
+        """
+        if self.ws is None:
+            self.connect()
+        assert self.ws is not None
+        self._reset_counters()
+        sim = self.sim
+        writer = _recording_writer(record_dir, sim.separator) if record_dir else None
+        if record_dir:
+            _write_recording_extras(Path(record_dir), sim)
+        start_stamp = _dt.datetime.now()
+        start_xy = (sim.dynamics.x, sim.dynamics.y)
+        wall0 = time.monotonic()
+        self.stop_reason = "completed"
+        self.stalled = False
+        self.disconnected = False
+        self.predicting_frames = 0
+        if self.predict is not False:
+            logger.debug("predict=%r only applies in lock-step; not used at real time", self.predict)
+
+        ws = self.ws
+        pc = time.perf_counter
+        timing = self.timing
+        waited0 = ws.waited
+        rate = sim.fps * self.speed  # frames due per wall-clock second
+        end = duration_s - 1e-9  # simulated s
+        lateness = self.frame_lateness
+        deferred = 0  # chains whose next telemetry waits for the next frame
+        deferred_frame = -1  # ... the frame their answers came in
+        recorded = -1  # the last frame written to the recording
+        sending = 0.0  # s spent in send_current() (counted in its own phases, not 'handle')
+
+        def send_current(n: int = 1) -> None:
+            """``n`` telemetries of the current frame (rendered now if it was not yet)."""
+            nonlocal recorded, sending
+            t1 = pc()
+            sim.image_jpeg()
+            t2 = pc()
+            tel = sim.telemetry()
+            t3 = pc()
+            timing["render"] += t2 - t1
+            timing["telemetry"] += t3 - t2
+            if writer is not None and recorded != sim.frame:
+                recorded = sim.frame
+                self._record(writer, start_stamp)
+                timing["callback"] += pc() - t3
+            self._send_telemetry(n, tel)
+            sending += pc() - t1
+
+        t0 = pc()  # frame n is due at t0 + n / rate
+        last_msg = t0
+        next_ping = t0 + self.ping_interval
+
+        def catch_up() -> bool:
+            """Advance to the frame due now; True once the run's last frame is reached."""
+            due = int((pc() - t0) * rate)
+            while sim.frame < due and sim.time < end:
+                t1 = pc()
+                sim.advance()
+                t2 = pc()
+                timing["dynamics"] += t2 - t1
+                lateness.append(t2 - (t0 + sim.frame / rate))
+                if on_frame is not None:
+                    on_frame(None, sim.info())
+                    timing["callback"] += pc() - t2
+            if sim.time >= end:
+                if self.clock_wall_time is None:
+                    self.clock_wall_time = pc() - t0
+                return True
+            return False
+
+        # 'open' #1: websocket OnOpen
+        send_current()
+        try:
+            while True:
+                if catch_up():
+                    break
+                if deferred and sim.frame > deferred_frame:
+                    send_current(deferred)
+                    deferred = 0
+                now = pc()
+                if now >= next_ping:
+                    self._send("2")
+                    next_ping = now + self.ping_interval
+                if now - last_msg > self.stall_timeout:
+                    self.stalled = True
+                    self.stop_reason = (
+                        f"stalled: no message for {self.stall_timeout:g} s "
+                        f"({len(self._outstanding)} telemetries unanswered, {self.handler_errors} handler errors)"
+                    )
+                    logger.warning(self.stop_reason)
+                    break
+                wait = t0 + (sim.frame + 1) / rate - now  # until the next frame is due
+                t1 = pc()
+                try:
+                    msg = ws.recv(max(0.0, min(wait, self.stall_timeout)))
+                except (_Closed, ConnectionError, OSError) as exc:
+                    self.disconnected = True
+                    self.stop_reason = f"server disconnected: {exc or 'connection closed'}"
+                    logger.warning(self.stop_reason)
+                    break
+                finally:
+                    timing["receive"] += pc() - t1
+                if msg is None or isinstance(msg, bytes):
+                    continue  # a frame is due; binary frames are ignored
+                if catch_up():  # the frame current when it arrived
+                    break
+                t1 = pc()
+                sending0 = sending
+                pkt = decode_packet(msg)
+                if pkt.kind == "ping":
+                    self._send("3" + msg[1:])
+                    self.pings_answered += 1
+                elif pkt.kind == "open":
+                    last_msg = pc()
+                    # 'open' #2: Engine.IO OPEN packet (HandleOpen)
+                    send_current()
+                elif pkt.kind == "close":
+                    self.disconnected = True
+                    self.stop_reason = "server closed the Engine.IO session"
+                    break
+                elif pkt.kind == "event":
+                    last_msg = pc()  # pings do not count as progress
+                    self.events_received += 1
+                    _, replies = self._handle_event(pkt.name or "", pkt.data, 0, 0)
+                    if replies:
+                        if self._answer_frame is not None and self._answer_frame == sim.frame:
+                            deferred += 1  # one telemetry per chain per frame, as Unity
+                            deferred_frame = sim.frame
+                        else:
+                            send_current()
+                elif pkt.kind == "invalid":
+                    self.invalid_packets += 1
+                    logger.debug("invalid packet ignored: %s (%s)", msg[:80], pkt.detail)
+                else:
+                    logger.debug("packet ignored: %s (%s)", msg[:80], pkt.detail)
+                timing["handle"] += pc() - t1 - (sending - sending0)
+        finally:
+            if self.clock_wall_time is None:
+                self.clock_wall_time = pc() - t0
+            if writer is not None:
+                writer.close()
+            timing["wait"] = ws.waited - waited0
+            timing["receive"] -= timing["wait"]
+            self.close()
+        self.wall_time = time.monotonic() - wall0
+        self.predict_ms_per_frame = {"on": None, "off": None}
+        timing["other"] = max(0.0, self.wall_time - sum(v for k, v in timing.items() if k != "other"))
+        return self.report(start_xy)
+
+    def _note_answer(self) -> None:
+        """A handled event: pair it with the oldest unanswered telemetry (its latency, the
+        frame current now counts as answered) unless it is one of the server's connect-time
+        events; ``_answer_frame`` = the frame of the telemetry it answers, or None."""
+        self._answer_frame = None
+        if self._connect_extras > 0:
+            self._connect_extras -= 1
+            return
+        if not self._outstanding:  # more events than telemetries: not an answer
+            return
+        sent_at, self._answer_frame = self._outstanding.popleft()
+        self.latencies.append(time.perf_counter() - sent_at)
+        self.answers += 1
+        if self.sim.frame != self._last_answered:
+            self._last_answered = self.sim.frame
+            self._answered_frames += 1
+
     def _handle_event(self, name: str, data: Any, pending: int, queued: int) -> tuple[int, int]:
         try:
             cmd = parse_command(name, data, self.sim.locale)
         except UnityHandlerError as exc:
+            self._note_answer()
             self.handler_errors += 1
             msg = f"handler for {name!r} threw ({exc}); no telemetry is sent for it (the chain stalls, as in Unity)"
             if len(self.handler_error_messages) < 20:
@@ -560,6 +818,7 @@ class SimClient:
             self.ignored_events[name] = self.ignored_events.get(name, 0) + 1
             logger.debug("event %r ignored (no handler)", name)
             return pending, queued
+        self._note_answer()
         self.sim.apply(cmd)
         self.replies += 1
         return max(0, pending - 1), queued + 1
@@ -569,10 +828,24 @@ class SimClient:
 
     # ------------------------------------------------------------------ report
     def report(self, start_xy: tuple[float, float] | None = None) -> dict[str, Any]:
-        """Summary of the run (units: s of simulated time unless ``wall``, m)."""
+        """Summary of the run (units: s of simulated time unless ``wall``, m).
+
+        Pacing keys: ``pace``, ``speed`` (simulated s per wall s; None in lock-step),
+        ``frames_rendered`` (frames simulated), ``frames_seen`` (distinct frames sent in a
+        telemetry), ``answers`` and ``telemetries_per_frame`` (answers per simulated frame,
+        mean), ``answer_latency_ms_p50``/``_p99`` (ms from sending a telemetry to handling
+        its answer), ``frames_unanswered`` (ended frames during which no answer arrived); at
+        real time also ``clock_wall_time`` (wall s from frame 0 to the last frame),
+        ``clock_rate`` (simulated s per wall s over it, ~``speed``) and
+        ``frame_lateness_ms_p99``/``_max`` (how late frames were advanced after their due time).
+        """
         sim = self.sim
         info = sim.info()
         sx, sy = start_xy if start_xy is not None else sim.world.start_pos
+        realtime = self.pace == "realtime"
+        clock = self.clock_wall_time if realtime else None
+        # frames 0 .. frame-1 are over; the current one may have had answers too
+        answered_ended = self._answered_frames - (1 if self._last_answered == sim.frame else 0)
         rep = {
             "completed": self.stop_reason == "completed",
             "stop_reason": self.stop_reason,
@@ -603,6 +876,20 @@ class SimClient:
                                  "rendered": sim.predictions, "used": sim.predictions_used,
                                  "block_ms_per_frame": getattr(self, "predict_ms_per_frame", None)},
             "timing_ms_per_frame": {k: round(v * 1e3 / max(1, sim.frame), 4) for k, v in self.timing.items()},
+            # pacing (module docstring): both paces; the clock figures at real time only
+            "pace": self.pace,
+            "speed": self.speed if realtime else None,
+            "frames_rendered": sim.frame,
+            "frames_seen": self.frames_seen,
+            "answers": self.answers,
+            "telemetries_per_frame": round(self.answers / max(1, sim.frame), 4),
+            "answer_latency_ms_p50": _ms(_percentile(self.latencies, 50)),
+            "answer_latency_ms_p99": _ms(_percentile(self.latencies, 99)),
+            "frames_unanswered": sim.frame - answered_ended,
+            "clock_wall_time": round(clock, 4) if clock is not None else None,
+            "clock_rate": round(sim.time / clock, 4) if clock else None,
+            "frame_lateness_ms_p99": _ms(_percentile(self.frame_lateness, 99)) if realtime else None,
+            "frame_lateness_ms_max": _ms(max(self.frame_lateness, default=0.0)) if realtime else None,
         }
         if rep["frozen_forever"]:
             rep["warnings"] = rep["warnings"] + ["frozen_forever: a pickup without a near sample froze the rover for good"]
