@@ -61,6 +61,14 @@ def world_ground_truth(world_path: Path | None, generate: int | None = None) -> 
     return load_ground_truth(world_path or DEFAULT_GROUND_TRUTH)
 
 
+def pace_speed(args: argparse.Namespace) -> float | None:
+    """Simulated seconds per wall-clock second at ``--pace realtime`` (``--speed``, default 1);
+    None in lock-step."""
+    if getattr(args, "pace", "lockstep") != "realtime":
+        return None
+    return 1.0 if args.speed is None else float(args.speed)
+
+
 def sim_command(port: int, args: argparse.Namespace, report_path: Path) -> list[str]:
     """The ``python -m roversim`` command line for this mission."""
     cmd = [sys.executable, "-m", "roversim", "--host", "127.0.0.1", "--port", str(port),
@@ -73,6 +81,8 @@ def sim_command(port: int, args: argparse.Namespace, report_path: Path) -> list[
             cmd += [flag, str(value)]
     if args.start is not None:
         cmd += ["--start", *(str(v) for v in args.start)]
+    if args.pace == "realtime":  # lock-step (the default) passes nothing: its command is unchanged
+        cmd += ["--pace", "realtime", "--speed", str(pace_speed(args))]
     if args.verbose:
         cmd.append("-v")
     return cmd
@@ -120,6 +130,10 @@ def _or_dash(value: Any) -> str:
     return "-" if value is None else str(value)
 
 
+def _ms_text(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f} ms"
+
+
 def format_table(report: dict) -> str:
     """The human-readable summary of a mission report."""
     rows = [
@@ -135,6 +149,17 @@ def format_table(report: dict) -> str:
         ("wall time", f"{report['wall_time']:.1f} s ({report['speedup']:.1f}x real time)"),
         ("passes Udacity bar", "yes" if report["passes_udacity_bar"] else "no"),
     ]
+    if report.get("pace") == "realtime":  # which frames the autopilot answered
+        frames = report.get("frames_rendered") or report["frames"]
+        answered = frames - int(report.get("frames_unanswered") or 0)
+        rows.insert(-2, ("pace", f"realtime, {report.get('speed') or 1:g}x wall clock "
+                                 f"(clock {report.get('clock_rate') or 0:.2f}x)"))
+        rows.insert(-2, ("frames answered", f"{answered} / {frames} "
+                                            f"({100.0 * answered / max(1, frames):.0f} %)"))
+        rows.insert(-2, ("answers per frame",
+                         f"{report.get('telemetries_per_frame') or 0:.2f} (latency p50 "
+                         f"{_ms_text(report.get('answer_latency_ms_p50'))}, p99 "
+                         f"{_ms_text(report.get('answer_latency_ms_p99'))})"))
     if report.get("mission_completed"):
         rows.insert(-1, ("mission completed at", f"{report['completed_at']:.1f} s, "
                                                  f"{'home' if report['returned_home'] else 'not home'}"))
@@ -198,7 +223,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
     from roversim.client import _recording_writer, _write_recording_extras, record_frame
     from roversim.simulator import RoverSim
 
-    from .inprocess import run_inprocess
+    from .inprocess import CHAINS, run_inprocess
 
     output = Path(args.snapshots or DEFAULT_OUTPUT)
     output.mkdir(parents=True, exist_ok=True)
@@ -267,7 +292,13 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
         "time_stuck": info["time_stuck"], "collisions": info["collisions"],
         "samples_collected": info["samples_collected"],
         "samples_remaining": len(info["samples_remaining"]),
-        "frozen_forever": info["frozen_forever"], "warnings": info["warnings"]}
+        "frozen_forever": info["frozen_forever"], "warnings": info["warnings"],
+        # lock-step in process: every frame answered; the last frame's telemetries (sent as the
+        # simulator stops) are answered by the autopilot but reach no simulator
+        "pace": "lockstep", "speed": None, "frames_rendered": sim.frame,
+        "telemetries_per_frame": round(
+            (result["telemetries_sent"] - (0 if result["completed"] else CHAINS)) / max(1, sim.frame), 4),
+        "frames_unanswered": 0, "answer_latency_ms_p50": None, "answer_latency_ms_p99": None}
     sim.close()
     snapshot = save_snapshot(autopilot, output)
     frames = max(sim.frame, 1)
@@ -293,6 +324,10 @@ def run_mission(args: argparse.Namespace) -> dict:
     if video is not None:
         server.on_step = video
     completion = CompletionHook(server)
+    if args.pace == "realtime":  # as a Unity user's server: compiled before the clock runs
+        from autopilots.report import warm_up
+
+        log.debug("compiled kernels ready in %.2f s", warm_up(truth))
     sock = server.listen("127.0.0.1", 0)
     port = sock.getsockname()[1]
     wsgi = eventlet.spawn(server.serve, sock, stop_signals=())
@@ -428,6 +463,18 @@ def mission_report(args: argparse.Namespace, autopilot: Any, sim_report: dict, p
                                     else "default")),
         "seed": args.seed,
         "fps": args.fps,
+        # pacing (roversim.client): lockstep or realtime, and which frames got answers
+        "pace": sim_report.get("pace", getattr(args, "pace", "lockstep")),
+        "speed": sim_report.get("speed", pace_speed(args)),
+        "frames_rendered": int(sim_report.get("frames_rendered",
+                                              sim_report.get("frames", progress.get("frames", 0)))),
+        "telemetries_per_frame": sim_report.get("telemetries_per_frame"),
+        "frames_unanswered": sim_report.get("frames_unanswered"),
+        "answer_latency_ms_p50": sim_report.get("answer_latency_ms_p50"),
+        "answer_latency_ms_p99": sim_report.get("answer_latency_ms_p99"),
+        # simulated s per wall s from the simulator's frame 0 to its last frame (at real time
+        # ~speed; the speedup below also counts the start-up of both processes)
+        "clock_rate": sim_report.get("clock_rate"),
         "wall_time": round(wall, 2),
         "speedup": round(sim_time / wall, 2) if wall > 0 else 0.0,
         # where the simulator process's wall time went, ms per frame ("wait" = the server)
@@ -508,6 +555,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="start yaw in degrees (default: random from the seed)")
     sim.add_argument("--fps", type=float, default=30.0,
                      help="simulated frames per second (default: %(default)s)")
+    sim.add_argument("--pace", choices=["lockstep", "realtime"], default="lockstep",
+                     help="lockstep (default): a frame advances once every outstanding telemetry "
+                          "is answered, deterministic, as fast as the autopilot answers; realtime: "
+                          "the simulated clock follows the wall clock as in Unity and a slow "
+                          "autopilot misses frames (over the wire only, not with --in-process)")
+    sim.add_argument("--speed", type=float, default=None, metavar="K",
+                     help="with --pace realtime: simulated seconds per wall-clock second "
+                          "(default 1, as Unity; e.g. 4 for a fast Unity-like check)")
     sim.add_argument("--in-process", action="store_true",
                      help="drive the simulator in this process, without sockets: the same "
                           "telemetry strings, 3 chains and answers as over the wire, so the same "
@@ -546,6 +601,16 @@ def run_mission_from_args(args: argparse.Namespace) -> int:
         quiet_autopilot_logs()
     if args.in_process and args.view:
         log.error("--view needs the server: it cannot be combined with --in-process")
+        return 2
+    if args.in_process and args.pace == "realtime":
+        log.error("--pace realtime runs on the wall clock over real sockets, as Unity; the "
+                  "in-process mission is lock-step only: drop --in-process")
+        return 2
+    if args.speed is not None and args.pace != "realtime":
+        log.error("--speed sets the real-time clock: use it with --pace realtime")
+        return 2
+    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
+        log.error("--speed must be a positive number of simulated seconds per wall second")
         return 2
     try:
         report = run_mission_inprocess(args) if args.in_process else run_mission(args)

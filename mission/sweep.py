@@ -4,7 +4,9 @@ Each run is the mission of ``python rover_drive.py --sim`` (``mission.run``), in
 of its own: over the wire (the server in that process on its own free port, ``python -m
 roversim`` in another, real sockets) or in process (the same telemetries and answers without
 sockets: the same figures). Time is lock-step, so the figures of a run do not depend on
-``--jobs`` or on the machine; only the wall-clock time does.
+``--jobs`` or on the machine; only the wall-clock time does. ``--pace realtime --speed K``
+runs every mission on the wall clock instead, as Unity (over the wire only): a slow autopilot
+misses frames, and the figures then depend on the machine and on ``--jobs``.
 
 Examples::
 
@@ -12,6 +14,7 @@ Examples::
     python -m mission.sweep --world my_map.png --spawn-points my_spawns.json --seeds 0,2,5
     python -m mission.sweep --generate 11 23 --seeds 0 1 2 --autopilot mypkg.mod:MyAutopilot
     python -m mission.sweep --worlds default --seeds 0 3 --transport both   # wire vs in process
+    python -m mission.sweep --worlds default --seeds 0-3 --pace realtime --speed 4   # as Unity
 
 Shows one progress bar over all runs (simulated seconds done / total) and a line per run as it
 finishes, then the table of runs, the mean / worst table per world and the sweep's speed.
@@ -50,7 +53,12 @@ TRANSPORTS = ("wire", "in-process")
 #: the same mission (and between the transports).
 MACHINE_KEYS = ("wall_time", "speedup", "sim_timing_ms_per_frame", "cpu_ms_per_frame", "snapshot",
                 "in_process", "work_ms_median", "work_ms_p99", "work_cpu_ms_median",
-                "work_cpu_ms_p99", "transport", "run_wall_time")
+                "work_cpu_ms_p99", "transport", "run_wall_time",
+                # answers and latencies: measured on the wire only (and at real time they
+                # measure the machine); the lock-step frames are answered either way
+                "telemetries_per_frame", "frames_unanswered", "answer_latency_ms_p50",
+                "answer_latency_ms_p99", "clock_rate")
+PACES = ("lockstep", "realtime")
 
 
 @dataclass(frozen=True)
@@ -152,11 +160,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget", type=float, default=None, metavar="S",
                    help="for autopilots that take one (the explorer): simulated seconds after "
                         "which it heads home")
-    p.add_argument("--transport", choices=[*TRANSPORTS, "both"], default="in-process",
-                   help="in-process (default): no sockets, the figures of the wire mission, "
-                        "faster; wire: real sockets, the simulator in its own process, as with "
+    p.add_argument("--transport", choices=[*TRANSPORTS, "both"], default=None,
+                   help="in-process (the default in lock-step): no sockets, the figures of the "
+                        "wire mission, faster; wire (the default and the only one with --pace "
+                        "realtime): real sockets, the simulator in its own process, as with "
                         "Unity; both: every run both ways, their speeds printed and their "
                         "figures compared")
+    p.add_argument("--pace", choices=PACES, default="lockstep",
+                   help="lockstep (default): deterministic, each frame waits for the autopilot's "
+                        "answers; realtime: every mission on the wall clock as in Unity (wire "
+                        "only), a slow autopilot misses frames; the figures then depend on the "
+                        "machine and on --jobs")
+    p.add_argument("--speed", type=float, default=None, metavar="K",
+                   help="with --pace realtime: simulated seconds per wall-clock second (default "
+                        "1, as Unity; e.g. 4 for fast Unity-like checks)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="missions at the same time, each in its own processes (default: the "
                         "number of cores, %(default)s); the figures do not depend on it")
@@ -213,9 +230,24 @@ def _raise(message: str):
     raise ValueError(message)
 
 
+def transport_of(args: argparse.Namespace) -> str:
+    """``--transport``, or its default: wire at ``--pace realtime``, else in-process."""
+    if args.transport is not None:
+        return args.transport
+    return "wire" if getattr(args, "pace", "lockstep") == "realtime" else "in-process"
+
+
+def pace_argv(args: argparse.Namespace) -> list[str]:
+    """The ``rover_drive.py --sim`` options of the pace (none in lock-step)."""
+    if getattr(args, "pace", "lockstep") != "realtime":
+        return []
+    return ["--pace", "realtime", "--speed", repr(1.0 if args.speed is None else float(args.speed))]
+
+
 def plan_runs(args: argparse.Namespace, worlds: list[WorldSpec]) -> list[Run]:
     """Every (transport, world, seed) run, with its ``rover_drive.py --sim`` command line."""
-    transports = list(TRANSPORTS) if args.transport == "both" else [args.transport]
+    transport = transport_of(args)
+    transports = list(TRANSPORTS) if transport == "both" else [transport]
     runs: list[Run] = []
     for transport in transports:
         for world in worlds:
@@ -225,6 +257,7 @@ def plan_runs(args: argparse.Namespace, worlds: list[WorldSpec]) -> list[Run]:
                         "--fps", repr(args.fps), *world.argv]
                 if args.time_budget is not None:
                     argv += ["--time-budget", repr(args.time_budget)]
+                argv += pace_argv(args)
                 if transport == "in-process":
                     argv.append("--in-process")
                 runs.append(Run(len(runs), world, seed, transport, argv))
@@ -277,9 +310,11 @@ def run_one(index: int, argv: list[str]) -> dict:
 # --------------------------------------------------------------------------- #
 # The sweep
 # --------------------------------------------------------------------------- #
-def sweep(runs: list[Run], duration: float, jobs: int, progress: bool = True) -> tuple[list[dict], float]:
+def sweep(runs: list[Run], duration: float, jobs: int, progress: bool = True,
+          pace: str = "lockstep", speed: float | None = None) -> tuple[list[dict], float]:
     """Run ``runs``, ``jobs`` at a time, each in a fresh process; returns their reports (in the
-    order of ``runs``; a failed run's report has ``error``) and the wall-clock seconds."""
+    order of ``runs``; a failed run's report has ``error``) and the wall-clock seconds.
+    ``pace``/``speed`` are recorded in a failed run's report (a finished one has its own)."""
     from tqdm import tqdm
 
     ctx = multiprocessing.get_context("spawn")  # a clean interpreter per mission
@@ -318,7 +353,8 @@ def sweep(runs: list[Run], duration: float, jobs: int, progress: bool = True) ->
                         report = fut.result()
                     except Exception as exc:  # the sweep goes on; the run is reported failed
                         report = {"error": str(exc).strip().splitlines()[0] if str(exc).strip()
-                                  else type(exc).__name__, "error_detail": str(exc)[-2000:]}
+                                  else type(exc).__name__, "error_detail": str(exc)[-2000:],
+                                  "pace": pace, "speed": speed}
                     report.update({"world": run.world.label, "seed": run.seed,
                                    "transport": run.transport})
                     reports[run.index] = report
@@ -370,6 +406,10 @@ def run_line(report: dict) -> str:
             f"{report['rocks_collected']}/{report['samples_total']}  driven "
             f"{report['distance_driven']:6.1f} m  stuck {report['time_stuck']:5.1f} s  from start "
             f"{report['distance_from_start']:5.1f} m  {report['speedup']:.2f}x real time")
+    if report.get("pace") == "realtime":
+        frames = int(report.get("frames_rendered") or report.get("frames") or 0)
+        answered = frames - int(report.get("frames_unanswered") or 0)
+        line += f"  answered {answered}/{frames} frames"
     if report.get("passes_udacity_bar"):
         line += "  PASS"
     if report.get("mission_completed"):
@@ -390,6 +430,23 @@ RUN_COLUMNS = (  # header, report key (or function), digits
 )
 
 
+def answered_percent(report: dict) -> float | None:
+    """Share of the simulated frames during which an answer arrived, % (None if unknown)."""
+    frames = report.get("frames_rendered") or report.get("frames")
+    if not frames or report.get("frames_unanswered") is None:
+        return None
+    return 100.0 * (frames - report["frames_unanswered"]) / frames
+
+
+#: extra columns of the run table at ``--pace realtime``: which frames the autopilot answered
+REALTIME_COLUMNS = (
+    ("speed", "speed", 1), ("frames", "frames_rendered", 0),
+    ("unanswered", "frames_unanswered", 0), ("answered%", answered_percent, 1),
+    ("ans/frame", "telemetries_per_frame", 2), ("lat_p50", "answer_latency_ms_p50", 1),
+    ("lat_p99", "answer_latency_ms_p99", 1),
+)
+
+
 def _table(head: Sequence[str], rows: list[list[str]]) -> str:
     widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(head)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths))]
@@ -398,16 +455,20 @@ def _table(head: Sequence[str], rows: list[list[str]]) -> str:
 
 
 def runs_table(reports: list[dict]) -> str:
-    """Every run, one row (a failed run says so)."""
+    """Every run, one row (a failed run says so); with real-time runs, the frames answered too
+    (``REALTIME_COLUMNS``)."""
+    columns = RUN_COLUMNS
+    if any(r.get("pace") == "realtime" for r in reports):
+        columns = RUN_COLUMNS + REALTIME_COLUMNS
     rows = []
     for r in reports:
         if "error" in r:
             rows.append([r["world"], str(r["seed"]), r["transport"], "FAILED"]
-                        + [""] * (len(RUN_COLUMNS) - 4))
+                        + [""] * (len(columns) - 4))
             continue
         rows.append([_fmt(key(r) if callable(key) else r.get(key), digits)
-                     for _, key, digits in RUN_COLUMNS])
-    return _table([h for h, _, _ in RUN_COLUMNS], rows)
+                     for _, key, digits in columns])
+    return _table([h for h, _, _ in columns], rows)
 
 
 def summarise(reports: list[dict]) -> dict:
@@ -507,6 +568,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--jobs must be at least 1")
     if args.duration <= 0 or args.fps <= 0:
         parser.error("--duration and --fps must be positive")
+    if args.pace == "realtime" and args.transport in ("in-process", "both"):
+        parser.error(f"--pace realtime runs on the wall clock over real sockets, as Unity: use "
+                     f"--transport wire (the default with it), not --transport {args.transport} "
+                     "(the in-process mission is lock-step only)")
+    if args.speed is not None and args.pace != "realtime":
+        parser.error("--speed sets the real-time clock: use it with --pace realtime")
+    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
+        parser.error("--speed must be a positive number of simulated seconds per wall second")
     try:
         parse_seeds(args.seeds)
     except ValueError as exc:
@@ -519,7 +588,9 @@ def main(argv: list[str] | None = None) -> int:
     runs = plan_runs(args, worlds)
     jobs = min(args.jobs, len(runs))
     log.info("%d runs, %d at a time", len(runs), jobs)
-    reports, wall = sweep(runs, args.duration, jobs, progress=not args.no_progress)
+    speed = (1.0 if args.speed is None else args.speed) if args.pace == "realtime" else None
+    reports, wall = sweep(runs, args.duration, jobs, progress=not args.no_progress,
+                          pace=args.pace, speed=speed)
     summary = summarise(reports)
     sim_seconds = sum(float(r.get("sim_time", 0.0)) for r in reports)
     timing = {"runs": len(runs), "jobs": jobs, "wall_time": round(wall, 2),
@@ -544,6 +615,7 @@ def main(argv: list[str] | None = None) -> int:
         result = {"command": ["python", "-m", "mission.sweep", *(argv if argv is not None else sys.argv[1:])],
                   "autopilot": args.autopilot, "worlds": [asdict(w) for w in worlds],
                   "seeds": parse_seeds(args.seeds), "duration": args.duration, "fps": args.fps,
+                  "pace": args.pace, "speed": speed,
                   "sweep": timing, "identical_transports": identical, "summary": summary,
                   "runs": reports}
         args.out.write_text(json.dumps(result, indent=2) + "\n")
