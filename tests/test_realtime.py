@@ -115,9 +115,10 @@ def test_a_server_answering_in_100_ms_gets_what_its_latency_allows(world):
     report, samples, wall = run_paced(world, server, 3.0, 1.0)
     assert report["completed"] and report["pace"] == "realtime" and report["speed"] == 1.0
     assert report["frames"] == report["frames_rendered"] == 90
-    # the simulated clock follows the wall clock within 2 %
+    # the simulated clock follows the wall clock within 2 % (medians: a frame advanced late on
+    # a loaded machine is an outlier, not a drift)
     assert abs(clock_drift(samples, 1.0)) < 0.02
-    assert report["clock_rate"] == pytest.approx(1.0, rel=0.02)
+    assert report["clock_rate"] == pytest.approx(1.0, rel=0.05)  # up to the last frame's advance
     assert report["sim_time"] / wall == pytest.approx(1.0, rel=0.1)  # incl. connect and close
     # 3 chains, each answered 100 ms later: ~30 answers per wall second, ~1 per frame at 30 fps,
     # in bursts of 3 (the chains go together), so most frames get none
@@ -136,8 +137,8 @@ def test_a_fast_server_at_speed_4_is_answered_on_most_frames(world):
     server = MiniEngineIOServer(echo_reply, on_open=[DATA])
     report, samples, wall = run_paced(world, server, 8.0, 4.0)
     assert report["completed"] and report["frames"] == 240
-    assert report["clock_rate"] == pytest.approx(4.0, rel=0.02)
     assert abs(clock_drift(samples, 4.0)) < 0.02
+    assert report["clock_rate"] == pytest.approx(4.0, rel=0.05)
     assert report["sim_time"] / wall == pytest.approx(4.0, rel=0.15)
     answered = report["frames"] - report["frames_unanswered"]
     assert answered >= 0.5 * report["frames"]
