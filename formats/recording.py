@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import datetime as _dt
+import logging
 import math
 import os
 from pathlib import Path
@@ -25,6 +26,8 @@ import cv2
 import numpy as np
 
 from formats.telemetry import parse_float
+
+log = logging.getLogger(__name__)
 
 LOG_HEADER = ("Path", "SteerAngle", "Throttle", "Brake", "Speed", "X_Position",
               "Y_Position", "Pitch", "Yaw", "Roll")
@@ -124,44 +127,152 @@ class RecordedFrame:
     roll: float
 
 
-def read_recording(folder: str | os.PathLike) -> list[RecordedFrame]:
-    """Read ``folder/robot_log.csv`` (';' or ',' separated).
+def _column_key(name: str) -> str:
+    """A column name as matched: lower case, letters and digits only ("X_Position",
+    "x position" and "XPosition" are the same column)."""
+    return "".join(ch for ch in name.lower() if ch.isalnum())
 
-    Image paths are resolved by file name: ``folder/<Path>``, then
-    ``folder/IMG/<name>``, then ``folder/<name>`` (Udacity's logs say
-    ``../test_dataset/IMG/<name>.jpg`` or an absolute path of the recording
-    machine). Raises FileNotFoundError for a missing log or image and
-    ValueError for a malformed row.
+
+_HEADER_KEYS = tuple(_column_key(c) for c in LOG_HEADER)
+
+
+class Recording(list):
+    """``read_recording``'s answer: the frames (a ``list`` of ``RecordedFrame``) and what was
+    left out of them.
+
+    Attributes:
+        log_path: the ``robot_log.csv`` read.
+        rows: data rows in the log (blank lines and repeated header lines not counted).
+        missing_images: rows skipped because their image was not found.
+        missing_examples: the first few (line number, logged path) of those rows.
+        separator: the list separator of the log (';' or ',').
+    """
+
+    log_path: Path
+    rows: int = 0
+    missing_images: int = 0
+    missing_examples: tuple[tuple[int, str], ...] = ()
+    separator: str = ";"
+
+
+class _ImageFinder:
+    """Where a logged image path is in a recording folder: the path itself (relative to the
+    folder), else the file name in ``IMG/``, else beside the log; then the same names without
+    regard to case (a log written on Windows may name ``IMG\\Robocam_...JPG``)."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self._by_lower: dict[str, Path] | None = None
+
+    def __call__(self, logged: str) -> Path | None:
+        name = logged.strip().replace("\\", "/")
+        base = name.rsplit("/", 1)[-1]
+        if not base:
+            return None
+        candidates = [self.folder / "IMG" / base, self.folder / base]
+        if not name.startswith("/") and ":" not in name:  # a relative path, e.g. IMG/x.jpg
+            candidates.insert(0, self.folder / name)
+        for c in candidates:
+            if c.is_file():
+                return c
+        if self._by_lower is None:
+            self._by_lower = {}
+            for d in (self.folder, *(p for p in self.folder.iterdir()
+                                     if p.is_dir() and p.name.lower() == "img")):
+                for f in d.iterdir():
+                    self._by_lower.setdefault(f.name.lower(), f)
+        hit = self._by_lower.get(base.lower())
+        return hit if hit is not None and hit.is_file() else None
+
+
+def read_recording(folder: str | os.PathLike) -> Recording:
+    """Read a recording: ``folder/robot_log.csv`` (or ``folder`` itself when it is the
+    ``.csv`` file) and the images it names.
+
+    Every training-mode log variant seen in the wild reads:
+
+    * ';' or ',' list separators (from the header, else the first row); numbers in any
+      culture (``0,2`` with ';', ``2.093137E-07``), via ``parse_float``;
+    * header variants: a UTF-8 byte-order mark, any case and spacing of the column names,
+      columns in another order or extra ones, an empty trailing column, the header repeated
+      where another session was appended to the log, or no header line at all (then the
+      columns are ``LOG_HEADER``'s, in its order);
+    * image paths as the recording machine wrote them (``../test_dataset/IMG/x.jpg``,
+      ``/home/.../IMG/x.jpg``, ``C:\\Users\\...\\IMG\\x.jpg``): resolved to
+      ``folder/<path>`` when it is relative and exists, else by file name in ``folder/IMG/``,
+      then beside the log, then the same without regard to case.
+
+    A row whose image is not found is skipped; the count is logged (a warning) and kept in
+    the answer's ``missing_images``. Raises FileNotFoundError for a missing log or when no
+    row's image is found, and ValueError for a malformed row or a header without the
+    columns needed.
     """
     folder = Path(folder)
-    log_path = folder / "robot_log.csv"
+    log_path = folder if folder.suffix.lower() == ".csv" and folder.is_file() else folder / "robot_log.csv"
+    folder = log_path.parent
     if not log_path.is_file():
         raise FileNotFoundError(f"no robot_log.csv in {folder}")
-    with open(log_path, newline="", encoding="utf-8") as f:
-        header = f.readline()
-        separator = ";" if ";" in header else ","
-        columns = [c.strip() for c in header.strip().split(separator)]
-        missing = [c for c in LOG_HEADER if c not in columns]
+    with open(log_path, newline="", encoding="utf-8-sig") as f:
+        lines = f.read().splitlines()
+    first = next((i for i, line in enumerate(lines) if line.strip()), None)
+    out = Recording()
+    out.log_path = log_path
+    if first is None:
+        return out
+    head = lines[first]
+    separator = ";" if ";" in head else ","
+    out.separator = separator
+    cells = [c.strip() for c in next(csv.reader([head], delimiter=separator))]
+    keys = [_column_key(c) for c in cells]
+    has_header = _HEADER_KEYS[0] in keys or sum(k in _HEADER_KEYS for k in keys) >= 3
+    if has_header:
+        missing = [c for c, k in zip(LOG_HEADER, _HEADER_KEYS) if k not in keys]
         if missing:
             raise ValueError(f"{log_path}: header lacks {', '.join(missing)}")
-        frames = []
-        for lineno, row in enumerate(csv.reader(f, delimiter=separator), start=2):
-            if not row or not "".join(row).strip():
-                continue
-            if len(row) != len(columns):
-                raise ValueError(f"{log_path}:{lineno}: {len(row)} fields, expected {len(columns)}")
-            rec = dict(zip(columns, row))
-            name = rec["Path"].strip().replace("\\", "/")
-            candidates = [folder / name, folder / "IMG" / Path(name).name, folder / Path(name).name]
-            image = next((c for c in candidates if c.is_file()), None)
-            if image is None:
-                raise FileNotFoundError(f"{log_path}:{lineno}: image {name} not found")
-            try:
-                nums = [parse_float(rec[c]) for c in LOG_HEADER[1:]]
-            except ValueError as exc:
-                raise ValueError(f"{log_path}:{lineno}: {exc}") from None
-            frames.append(RecordedFrame(image.resolve(), *nums))
-    return frames
+        index = [keys.index(k) for k in _HEADER_KEYS]
+        body_start = first + 1
+    else:  # no header: the simulator's column order
+        index = list(range(len(LOG_HEADER)))
+        keys = list(_HEADER_KEYS)
+        body_start = first
+    width = len(keys)
+    while width > len(LOG_HEADER) and not keys[width - 1]:
+        width -= 1  # an empty trailing header column ("...;Roll;")
+    find = _ImageFinder(folder)
+    frames: list[RecordedFrame] = []
+    missing_rows: list[tuple[int, str]] = []
+    for offset, row in enumerate(csv.reader(lines[body_start:], delimiter=separator)):
+        lineno = body_start + offset + 1
+        if not row or not "".join(row).strip():
+            continue
+        if has_header and _column_key(row[index[0]] if len(row) > index[0] else "") == _HEADER_KEYS[0]:
+            continue  # the header again: another session appended to the log
+        while len(row) > width and not row[-1].strip():
+            row = row[:-1]  # empty trailing fields ("...;0.5;")
+        if len(row) != width:
+            raise ValueError(f"{log_path}:{lineno}: {len(row)} fields, expected {width}")
+        try:
+            nums = [parse_float(row[i]) for i in index[1:]]
+        except (ValueError, IndexError) as exc:
+            raise ValueError(f"{log_path}:{lineno}: {exc}") from None
+        out.rows += 1
+        logged = row[index[0]]
+        image = find(logged)
+        if image is None:
+            missing_rows.append((lineno, logged.strip()))
+            continue
+        frames.append(RecordedFrame(image.resolve(), *nums))
+    out.extend(frames)
+    out.missing_images = len(missing_rows)
+    out.missing_examples = tuple(missing_rows[:5])
+    if missing_rows:
+        lineno, name = missing_rows[0]
+        if not frames:
+            raise FileNotFoundError(f"{log_path}:{lineno}: image {name} not found, nor the image "
+                                    f"of any other row ({out.rows} rows)")
+        log.warning("%s: %d of %d rows skipped, their image was not found (first: line %d, %s)",
+                    log_path, len(missing_rows), out.rows, lineno, name)
+    return out
 
 
 def iter_recording_images(frames: Sequence[RecordedFrame]) -> Iterator[tuple[RecordedFrame, np.ndarray]]:
