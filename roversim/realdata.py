@@ -52,6 +52,14 @@ class LoggedFrame:
     pitch_deg: float
     roll_deg: float
 
+    @classmethod
+    def from_log(cls, index: int, image: str | Path, x: float, y: float, pitch: float, yaw: float,
+                 roll: float) -> "LoggedFrame":
+        """A frame from a log row's values as Unity writes them (pitch/roll 0..360 deg), e.g.
+        a ``formats.recording.RecordedFrame``'s."""
+        return cls(index, Path(image), float(x), float(y), float(yaw), _signed_deg(float(pitch)),
+                   _signed_deg(float(roll)))
+
 
 def read_robot_log(log_path: str | Path) -> list[LoggedFrame]:
     """The rows of a Udacity ``robot_log.csv`` (``;``-separated, training-mode format); image
@@ -62,8 +70,8 @@ def read_robot_log(log_path: str | Path) -> list[LoggedFrame]:
     frames = []
     for i, row in enumerate(rows):
         x, y, pitch, yaw, roll = (float(row[k]) for k in (5, 6, 7, 8, 9))
-        frames.append(LoggedFrame(i, log_path.parent / "IMG" / Path(row[0].replace("\\", "/")).name,
-                                  x, y, yaw, _signed_deg(pitch), _signed_deg(roll)))
+        frames.append(LoggedFrame.from_log(i, log_path.parent / "IMG" / Path(row[0].replace("\\", "/")).name,
+                                           x, y, pitch, yaw, roll))
     return frames
 
 
