@@ -2,7 +2,10 @@
 fixed command script must not change when the simulator is made faster.
 
 The digests were computed with the simulator as of commit 4e3dcd4 (before the closed-loop speed
-work); the camera image is left out (it belongs to the renderer), the inputs the renderer gets
+work). The default world's were recomputed once, on purpose, for issue #14's terrain: a wall met
+obliquely is slid along its true tangent (not only the x/y axes), deep spawn channels leave
+turning room, and the grown floor keeps a core of thin walls; the flat world's (no walls) did
+not change, which shows that the rest of the simulator did not. The camera image is left out (it belongs to the renderer), the inputs the renderer gets
 (pose, attitude, samples) are in. The script drives into walls, slides, reverses, turns in
 place, brakes, uses a fixed turn and picks up, on the default world and on a flat one, in the
 three cultures the wire format supports.
@@ -24,14 +27,14 @@ FRAMES = 2400
 #: (world, locale, separator) -> (telemetry digest, trajectory digest)
 EXPECTED = {
     ("default", "en-US", ";"): (
-        "5ec6dc6eb55ba863279eca57547de6792fa6ab8eb9dbc172384ac63147e4e0b6",
-        "46b7df3f113f94eb3ac4a9d2f3de935dad0216b35c9d20291e034e962e3beee6"),
+        "5a3a25114a8890c29ccd4bbda9ca2e8e7e482e12079e958d906caf8c3a2f78a2",
+        "337815fd18905d4a72823382f0d0a46e49d8fcecb4f2406c7eac343c1ac79d83"),
     ("default", "de-DE", ";"): (
-        "13fdce67c61ab4b54394a04f13cd6679c7e13b60f852927805dd1579bc23c261",
-        "46b7df3f113f94eb3ac4a9d2f3de935dad0216b35c9d20291e034e962e3beee6"),
+        "ee92bdb646ac075bf302c62efeef38b57bed17e1ac52fcc30c298ba2fb8d1af6",
+        "337815fd18905d4a72823382f0d0a46e49d8fcecb4f2406c7eac343c1ac79d83"),
     ("default", "fr-FR", ","): (
-        "3d2a51ad2230b69506dad8498037b2aed5b58c0b28b6d077b59ad29d878bd060",
-        "46b7df3f113f94eb3ac4a9d2f3de935dad0216b35c9d20291e034e962e3beee6"),
+        "ab375d92c2ba70c0996d4e033a235da3d5d7ddf7022424929968025566225a15",
+        "337815fd18905d4a72823382f0d0a46e49d8fcecb4f2406c7eac343c1ac79d83"),
     ("flat", "en-US", ";"): (
         "ffd968c7033bc1b3ed290245f042f1fdda533fb53468bb3a66fd3310b3e2869a",
         "35f90182cfa4d028fc741f4dc8aed2b0cb6e7ca1c57878cddebd6fdbbad00bf5"),
