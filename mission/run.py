@@ -38,6 +38,7 @@ import numpy as np
 from autopilots.registry import autopilot_class, autopilot_options, create_autopilot
 from roversim.simulator import build_world, ground_truth_of
 from server import RoverServer, save_snapshot, start_up
+from roversim.client import add_pace_options
 from server.options import build_parser as server_parser
 
 log = logging.getLogger("mission")
@@ -561,14 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="start yaw in degrees (default: random from the seed)")
     sim.add_argument("--fps", type=float, default=30.0,
                      help="simulated frames per second (default: %(default)s)")
-    sim.add_argument("--pace", choices=["lockstep", "realtime"], default="lockstep",
-                     help="lockstep (default): a frame advances once every outstanding telemetry "
-                          "is answered, deterministic, as fast as the autopilot answers; realtime: "
-                          "the simulated clock follows the wall clock as in Unity and a slow "
-                          "autopilot misses frames (over the wire only, not with --in-process)")
-    sim.add_argument("--speed", type=float, default=None, metavar="K",
-                     help="with --pace realtime: simulated seconds per wall-clock second "
-                          "(default 1, as Unity; e.g. 4 for a fast Unity-like check)")
+    add_pace_options(sim)  # realtime: over the wire only, not with --in-process
     sim.add_argument("--in-process", action="store_true",
                      help="drive the simulator in this process, without sockets: the same "
                           "telemetry strings, 3 chains and answers as over the wire, so the same "

@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from autopilots.registry import AUTOPILOT_HELP, DEFAULT_AUTOPILOT, autopilot_class
+from roversim.client import add_pace_options
 
 log = logging.getLogger("mission.sweep")
 
@@ -58,7 +59,6 @@ MACHINE_KEYS = ("wall_time", "speedup", "sim_timing_ms_per_frame", "cpu_ms_per_f
                 # measure the machine); the lock-step frames are answered either way
                 "telemetries_per_frame", "frames_unanswered", "answer_latency_ms_p50",
                 "answer_latency_ms_p99", "clock_rate")
-PACES = ("lockstep", "realtime")
 
 
 @dataclass(frozen=True)
@@ -166,14 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "realtime): real sockets, the simulator in its own process, as with "
                         "Unity; both: every run both ways, their speeds printed and their "
                         "figures compared")
-    p.add_argument("--pace", choices=PACES, default="lockstep",
-                   help="lockstep (default): deterministic, each frame waits for the autopilot's "
-                        "answers; realtime: every mission on the wall clock as in Unity (wire "
-                        "only), a slow autopilot misses frames; the figures then depend on the "
-                        "machine and on --jobs")
-    p.add_argument("--speed", type=float, default=None, metavar="K",
-                   help="with --pace realtime: simulated seconds per wall-clock second (default "
-                        "1, as Unity; e.g. 4 for fast Unity-like checks)")
+    add_pace_options(p)  # realtime: every mission on the wall clock (wire only); its figures then
+    # depend on the machine and on --jobs
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="missions at the same time, each in its own processes (default: the "
                         "number of cores, %(default)s); the figures do not depend on it")

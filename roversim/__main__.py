@@ -27,6 +27,8 @@ def _env_predict() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .client import add_pace_options
+
     p = argparse.ArgumentParser(
         prog="python -m roversim",
         description="Headless imitation of the Udacity rover simulator (autonomous mode). It connects "
@@ -75,14 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "either way. Default: $ROVERSIM_PREDICT (which reaches the simulator of "
                    "rover_drive.py --sim), else on (on the idle 2-core machine a 60 s mission ran "
                    "5.5x real time with it, 4.2x without; two missions at once on 2 cores: the same)")
-    p.add_argument("--pace", choices=["lockstep", "realtime"], default="lockstep",
-                   help="lockstep (default): a frame advances once every outstanding telemetry is "
-                   "answered (deterministic, as fast as the server answers); realtime: the simulated "
-                   "clock follows the wall clock as in Unity, each chain sends the newest frame as "
-                   "soon as its answer arrived, and a slow server misses frames")
-    p.add_argument("--speed", type=float, default=None, metavar="K",
-                   help="with --pace realtime: simulated seconds per wall-clock second (default 1, as "
-                   "Unity; e.g. 4 for a fast Unity-like check)")
+    add_pace_options(p, who="the server")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr (-vv for debug)")
     return p
 

@@ -85,6 +85,19 @@ FrameCallback = Callable[[dict[str, str] | None, dict[str, Any]], None]
 
 PACES = ("lockstep", "realtime")  #: see the module docstring
 
+
+def add_pace_options(parser: Any, who: str = "the autopilot") -> None:
+    """``--pace`` and ``--speed``, as every command that runs the simulator takes them."""
+    parser.add_argument("--pace", choices=PACES, default="lockstep",
+                        help=f"lockstep (default): a frame advances once every outstanding "
+                             f"telemetry is answered (deterministic, as fast as {who} answers); "
+                             f"realtime: the simulated clock follows the wall clock as in Unity, "
+                             f"each chain sends the newest frame as soon as its answer arrived, "
+                             f"and a slow {who.split()[-1]} misses frames")
+    parser.add_argument("--speed", type=float, default=None, metavar="K",
+                        help="with --pace realtime: simulated seconds per wall-clock second "
+                             "(default 1, as Unity; e.g. 4 for a fast Unity-like check)")
+
 #: phases of ``timing_ms_per_frame`` in the report (see the module docstring)
 PHASES = ("dynamics", "render", "telemetry", "callback", "send", "wait", "receive", "handle", "predict",
           "other")
@@ -426,6 +439,38 @@ class SimClient:
             self.ws = None
 
     # ------------------------------------------------------------------ main loop
+    def _keep_alive(self, now: float, next_ping: float, last_msg: float,
+                    unanswered: int) -> tuple[float, bool]:
+        """Send our own ping when due; (the next ping's time, whether the run has stalled: no
+        message for ``stall_timeout`` s). ``now`` and the times are on one clock, in s."""
+        if now >= next_ping:
+            self._send("2")
+            next_ping = now + self.ping_interval
+        if now - last_msg > self.stall_timeout:
+            self.stalled = True
+            self.stop_reason = (f"stalled: no message for {self.stall_timeout:g} s "
+                                f"({unanswered} telemetries unanswered, {self.handler_errors} "
+                                "handler errors)")
+            logger.warning(self.stop_reason)
+            return next_ping, True
+        return next_ping, False
+
+    def _start_run(self, record_dir: str | Path | None) -> tuple[Any, Any, tuple[float, float], float]:
+        """Connect if needed, reset the counters, open the recording: (its writer or None, the
+        wall-clock stamp of the start, the start position (m), the monotonic start time)."""
+        if self.ws is None:
+            self.connect()
+        assert self.ws is not None
+        self._reset_counters()
+        sim = self.sim
+        writer = _recording_writer(record_dir, sim.separator) if record_dir else None
+        if record_dir:
+            _write_recording_extras(Path(record_dir), sim)
+        self.stop_reason = "completed"
+        self.stalled = False
+        self.disconnected = False
+        return writer, _dt.datetime.now(), (sim.dynamics.x, sim.dynamics.y), time.monotonic()
+
     def run(
         self,
         duration_s: float,
@@ -445,20 +490,8 @@ class SimClient:
         """
         if self.pace == "realtime":
             return self._run_realtime(duration_s, on_frame, record_dir)
-        if self.ws is None:
-            self.connect()
-        assert self.ws is not None
-        self._reset_counters()
         sim = self.sim
-        writer = _recording_writer(record_dir, sim.separator) if record_dir else None
-        if record_dir:
-            _write_recording_extras(Path(record_dir), sim)
-        start_stamp = _dt.datetime.now()
-        start_xy = (sim.dynamics.x, sim.dynamics.y)
-        wall0 = time.monotonic()
-        self.stop_reason = "completed"
-        self.stalled = False
-        self.disconnected = False
+        writer, start_stamp, start_xy, wall0 = self._start_run(record_dir)
 
         pending = 0  # telemetries sent (or held) and not yet answered
         queued = 0  # handled events whose telemetry goes out with the next frame
@@ -535,16 +568,8 @@ class SimClient:
                         continue
                 # ---- receive
                 now = time.monotonic()
-                if now >= next_ping:
-                    self._send("2")
-                    next_ping = now + self.ping_interval
-                if now - last_msg > self.stall_timeout:
-                    self.stalled = True
-                    self.stop_reason = (
-                        f"stalled: no message for {self.stall_timeout:g} s "
-                        f"({pending} telemetries unanswered, {self.handler_errors} handler errors)"
-                    )
-                    logger.warning(self.stop_reason)
+                next_ping, stalled = self._keep_alive(now, next_ping, last_msg, pending)
+                if stalled:
                     break
                 wait = poll
                 if held:
@@ -638,20 +663,8 @@ class SimClient:
         applied to the current frame and its chain's next telemetry goes out at once (or, when
         the frame it answered is still current, as soon as the next frame is due).
         """
-        if self.ws is None:
-            self.connect()
-        assert self.ws is not None
-        self._reset_counters()
         sim = self.sim
-        writer = _recording_writer(record_dir, sim.separator) if record_dir else None
-        if record_dir:
-            _write_recording_extras(Path(record_dir), sim)
-        start_stamp = _dt.datetime.now()
-        start_xy = (sim.dynamics.x, sim.dynamics.y)
-        wall0 = time.monotonic()
-        self.stop_reason = "completed"
-        self.stalled = False
-        self.disconnected = False
+        writer, start_stamp, start_xy, wall0 = self._start_run(record_dir)
         self.predicting_frames = 0
         if self.predict is not False:
             logger.debug("predict=%r only applies in lock-step; not used at real time", self.predict)
@@ -717,16 +730,8 @@ class SimClient:
                     send_current(deferred)
                     deferred = 0
                 now = pc()
-                if now >= next_ping:
-                    self._send("2")
-                    next_ping = now + self.ping_interval
-                if now - last_msg > self.stall_timeout:
-                    self.stalled = True
-                    self.stop_reason = (
-                        f"stalled: no message for {self.stall_timeout:g} s "
-                        f"({len(self._outstanding)} telemetries unanswered, {self.handler_errors} handler errors)"
-                    )
-                    logger.warning(self.stop_reason)
+                next_ping, stalled = self._keep_alive(now, next_ping, last_msg, len(self._outstanding))
+                if stalled:
                     break
                 wait = t0 + (sim.frame + 1) / rate - now  # until the next frame is due
                 t1 = pc()

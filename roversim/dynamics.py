@@ -160,6 +160,7 @@ class RoverDynamics:
     MIN_SLIDE = 0.25  #: a blocked move slides along the wall if at least this part of it is tangential
     SLIDE_PUSH = (0.0, 0.01, 0.02)  #: m pushed out along the wall's normal while sliding (depenetration)
     NORMAL_SMOOTH = 0.25  #: m, smoothing of the signed distance field whose gradient is the wall normal
+    NORMAL_WINDOW = 2.0  #: m each side of the rover: where that field is computed, on contact
 
     def __init__(
         self,
@@ -179,7 +180,7 @@ class RoverDynamics:
         # farthest footprint point from the origin, plus a margin for rounding
         self._footprint_reach = float(np.hypot(self._footprint[:, 0], self._footprint[:, 1]).max()) + 0.01
         self._overlap_memo: tuple | None = None
-        self._normals: tuple[np.ndarray, np.ndarray] | None = None  # built on the first contact
+        self._normal_windows: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # see _normals_near
         self.reset(x, y, yaw)
 
     # ------------------------------------------------------------------ state
@@ -310,20 +311,34 @@ class RoverDynamics:
         c = pts[blocked].mean(axis=0)
         return float(c[0]), float(c[1])
 
-    def normal_fields(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per cell of ``nav``: the x and y components of the gradient of the floor's signed
-        distance (m; > 0 on the floor), smoothed by ``NORMAL_SMOOTH``: it points out of the
-        walls into the floor. Built once (a second or less for a 1600 x 1600 floor)."""
-        if self._normals is None:
-            from scipy import ndimage
+    def _normals_near(self, x: float, y: float) -> tuple[int, int, np.ndarray, np.ndarray]:
+        """The wall normal field in a window of ``NORMAL_WINDOW`` m around (x, y): the gradient
+        of the floor's signed distance (m; > 0 on the floor) smoothed by ``NORMAL_SMOOTH``, which
+        points out of the walls into the floor. Computed on the window alone (a few hundred
+        microseconds, on contact only; the last few are kept): the distance to a wall farther
+        than the window is cut short, but at the contact the nearest wall is the one touched.
+        Returns (row0, col0, gx, gy) with the window's first row and column in ``nav`` cells."""
+        from scipy import ndimage
 
-            inside = ndimage.distance_transform_edt(self.nav)
-            outside = ndimage.distance_transform_edt(~self.nav)
-            sdf = ((inside - outside) / self.cells_per_m).astype(np.float32)
-            sdf = ndimage.gaussian_filter(sdf, self.NORMAL_SMOOTH * self.cells_per_m)
+        n = int(self.NORMAL_WINDOW * self.cells_per_m)
+        h, w = self.nav.shape
+        r0 = min(max(int(y * self.cells_per_m) - n, 0), max(h - 2 * n, 0))
+        c0 = min(max(int(x * self.cells_per_m) - n, 0), max(w - 2 * n, 0))
+        r0, c0 = r0 - r0 % 4, c0 - c0 % 4  # windows on a grid: neighbours share one
+        key = (r0, c0, id(self.nav))
+        cached = self._normal_windows.get(key)
+        if cached is None:
+            win = self.nav[r0:r0 + 2 * n + 4, c0:c0 + 2 * n + 4]
+            inside = ndimage.distance_transform_edt(win) if win.any() else np.zeros(win.shape)
+            outside = ndimage.distance_transform_edt(~win) if not win.all() else np.zeros(win.shape)
+            sdf = ndimage.gaussian_filter(((inside - outside) / self.cells_per_m).astype(np.float32),
+                                          self.NORMAL_SMOOTH * self.cells_per_m)
             gy, gx = np.gradient(sdf)
-            self._normals = (gx.astype(np.float32), gy.astype(np.float32))
-        return self._normals
+            cached = (gx, gy)
+            if len(self._normal_windows) >= 16:
+                self._normal_windows.pop(next(iter(self._normal_windows)))
+            self._normal_windows[key] = cached
+        return r0, c0, cached[0], cached[1]
 
     def wall_normal(self, x: float, y: float, yaw: float) -> tuple[float, float] | None:
         """Unit normal (pointing into the floor) of the walls the footprint touches at a pose,
@@ -333,10 +348,10 @@ class RoverDynamics:
         pts, blocked = self._blocked(x, y, yaw)
         if not blocked.any():
             return None
-        gx, gy = self.normal_fields()
-        h, w = self.nav.shape
-        col = np.clip(np.floor(pts[blocked, 0] * self.cells_per_m).astype(int), 0, w - 1)
-        row = np.clip(np.floor(pts[blocked, 1] * self.cells_per_m).astype(int), 0, h - 1)
+        r0, c0, gx, gy = self._normals_near(x, y)
+        h, w = gx.shape
+        col = np.clip(np.floor(pts[blocked, 0] * self.cells_per_m).astype(int) - c0, 0, w - 1)
+        row = np.clip(np.floor(pts[blocked, 1] * self.cells_per_m).astype(int) - r0, 0, h - 1)
         nx, ny = float(gx[row, col].sum()), float(gy[row, col].sum())
         n = math.hypot(nx, ny)
         if n < 1e-9:
