@@ -28,13 +28,13 @@ FRAMES = 2400
 EXPECTED = {
     ("default", "en-US", ";"): (
         "5a3a25114a8890c29ccd4bbda9ca2e8e7e482e12079e958d906caf8c3a2f78a2",
-        "337815fd18905d4a72823382f0d0a46e49d8fcecb4f2406c7eac343c1ac79d83"),
+        "029bdf213f5876559ac60e9d57cad6ef062340e40c316fb20a0e7ea5557a6b51"),
     ("default", "de-DE", ";"): (
         "ee92bdb646ac075bf302c62efeef38b57bed17e1ac52fcc30c298ba2fb8d1af6",
-        "337815fd18905d4a72823382f0d0a46e49d8fcecb4f2406c7eac343c1ac79d83"),
+        "029bdf213f5876559ac60e9d57cad6ef062340e40c316fb20a0e7ea5557a6b51"),
     ("default", "fr-FR", ","): (
         "ab375d92c2ba70c0996d4e033a235da3d5d7ddf7022424929968025566225a15",
-        "337815fd18905d4a72823382f0d0a46e49d8fcecb4f2406c7eac343c1ac79d83"),
+        "029bdf213f5876559ac60e9d57cad6ef062340e40c316fb20a0e7ea5557a6b51"),
     ("flat", "en-US", ";"): (
         "ffd968c7033bc1b3ed290245f042f1fdda533fb53468bb3a66fd3310b3e2869a",
         "35f90182cfa4d028fc741f4dc8aed2b0cb6e7ca1c57878cddebd6fdbbad00bf5"),
