@@ -60,6 +60,9 @@ from dataclasses import dataclass
 
 
 import numpy as np
+# imported with the module, not on the first contact: a long-running simulator's memory then
+# does not grow mid-run by the library's size (benchmarks/bench_soak.py)
+from scipy import ndimage
 
 logger = logging.getLogger(__name__)
 
@@ -318,8 +321,6 @@ class RoverDynamics:
         microseconds, on contact only; the last few are kept): the distance to a wall farther
         than the window is cut short, but at the contact the nearest wall is the one touched.
         Returns (row0, col0, gx, gy) with the window's first row and column in ``nav`` cells."""
-        from scipy import ndimage
-
         n = int(self.NORMAL_WINDOW * self.cells_per_m)
         h, w = self.nav.shape
         r0 = min(max(int(y * self.cells_per_m) - n, 0), max(h - 2 * n, 0))
