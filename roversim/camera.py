@@ -227,6 +227,14 @@ class Renderer:
         h = cv2.resize(world.height, (s, s), interpolation=cv2.INTER_LINEAR)
         rocks = cv2.resize(world.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
         ramp = np.clip((d_floor - cls.FLOOR_GROW) / cls.FOOT_RAMP, 0.0, 1.0)
+        # The core the growth left in a thin wall (World.fine_floor's wall_core) lies within
+        # FLOOR_GROW of the old floor: it rises from the new floor edge instead, to full height at
+        # its middle (WALL_CORE / 2 in), so that it stands
+        # (the camera sees a wall there, and the rover cannot climb it) rather than lying flat.
+        core = ~nav & ~rocks & (d_floor <= cls.FLOOR_GROW)
+        if core.any():
+            d_edge = cv2.distanceTransform((~nav).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / F
+            ramp = np.where(core, np.clip(d_edge / (cls.WALL_CORE / 2), 0.0, 1.0), ramp)  # steep
         ramp = np.where(rocks, 1.0, ramp * ramp * (3.0 - 2.0 * ramp))
         return nav, np.where(nav, 0.0, h * ramp).astype(np.float32)
 
