@@ -183,7 +183,6 @@ class RoverDynamics:
         # farthest footprint point from the origin, plus a margin for rounding
         self._footprint_reach = float(np.hypot(self._footprint[:, 0], self._footprint[:, 1]).max()) + 0.01
         self._overlap_memo: tuple | None = None
-        self._normal_windows: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # see _normals_near
         self.reset(x, y, yaw)
 
     # ------------------------------------------------------------------ state
@@ -318,28 +317,20 @@ class RoverDynamics:
         """The wall normal field in a window of ``NORMAL_WINDOW`` m around (x, y): the gradient
         of the floor's signed distance (m; > 0 on the floor) smoothed by ``NORMAL_SMOOTH``, which
         points out of the walls into the floor. Computed on the window alone (a few hundred
-        microseconds, on contact only; the last few are kept): the distance to a wall farther
+        microseconds, on contact only, nothing kept): the distance to a wall farther
         than the window is cut short, but at the contact the nearest wall is the one touched.
         Returns (row0, col0, gx, gy) with the window's first row and column in ``nav`` cells."""
         n = int(self.NORMAL_WINDOW * self.cells_per_m)
         h, w = self.nav.shape
         r0 = min(max(int(y * self.cells_per_m) - n, 0), max(h - 2 * n, 0))
         c0 = min(max(int(x * self.cells_per_m) - n, 0), max(w - 2 * n, 0))
-        r0, c0 = r0 - r0 % 4, c0 - c0 % 4  # windows on a grid: neighbours share one
-        key = (r0, c0, id(self.nav))
-        cached = self._normal_windows.get(key)
-        if cached is None:
-            win = self.nav[r0:r0 + 2 * n + 4, c0:c0 + 2 * n + 4]
-            inside = ndimage.distance_transform_edt(win) if win.any() else np.zeros(win.shape)
-            outside = ndimage.distance_transform_edt(~win) if not win.all() else np.zeros(win.shape)
-            sdf = ndimage.gaussian_filter(((inside - outside) / self.cells_per_m).astype(np.float32),
-                                          self.NORMAL_SMOOTH * self.cells_per_m)
-            gy, gx = np.gradient(sdf)
-            cached = (gx, gy)
-            if len(self._normal_windows) >= 16:
-                self._normal_windows.pop(next(iter(self._normal_windows)))
-            self._normal_windows[key] = cached
-        return r0, c0, cached[0], cached[1]
+        win = self.nav[r0:r0 + 2 * n + 4, c0:c0 + 2 * n + 4]
+        inside = ndimage.distance_transform_edt(win) if win.any() else np.zeros(win.shape)
+        outside = ndimage.distance_transform_edt(~win) if not win.all() else np.zeros(win.shape)
+        sdf = ndimage.gaussian_filter(((inside - outside) / self.cells_per_m).astype(np.float32),
+                                      self.NORMAL_SMOOTH * self.cells_per_m)
+        gy, gx = np.gradient(sdf)
+        return r0, c0, gx, gy
 
     def wall_normal(self, x: float, y: float, yaw: float) -> tuple[float, float] | None:
         """Unit normal (pointing into the floor) of the walls the footprint touches at a pose,
