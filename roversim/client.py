@@ -57,6 +57,7 @@ unframing), ``handle`` (packet and command parsing, applying commands) and ``oth
 """
 from __future__ import annotations
 
+import array
 import collections
 import datetime as _dt
 import logging
@@ -66,7 +67,7 @@ import socket
 import struct
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import websocket
 
@@ -237,7 +238,7 @@ class _RawWebSocket:
                 pass
 
 
-def _percentile(values: list[float], q: float) -> float | None:
+def _percentile(values: Sequence[float], q: float) -> float | None:
     """The ``q``-th percentile of ``values`` (linear interpolation, as NumPy's default);
     None when there are none."""
     if not values:
@@ -373,13 +374,15 @@ class SimClient:
         self._connect_extras = max(0, int(self.connect_events))  # connect-time events still expected
         self._answer_frame: int | None = None  # frame of the telemetry the last event answered
         self.answers = 0  # handled events paired with a telemetry
-        self.latencies: list[float] = []  # s from sending a telemetry to handling its answer
+        # s from sending a telemetry to handling its answer; 4 bytes each (a list of floats
+        # took 32: a long mission's memory grew by a megabyte every few minutes)
+        self.latencies = array.array("f")
         self._answered_frames = 0  # distinct frames during which an answer arrived
         self._last_answered = -1
         self.frames_seen = 0  # distinct frames that went out in a telemetry
         self._last_sent_frame = -1
         # realtime only
-        self.frame_lateness: list[float] = []  # s each frame was advanced after its due time
+        self.frame_lateness = array.array("f")  # s each frame was advanced after its due time
         self.clock_wall_time: float | None = None  # wall s from frame 0 to the last frame
 
     # ------------------------------------------------------------------ transport

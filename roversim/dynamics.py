@@ -183,6 +183,10 @@ class RoverDynamics:
         # farthest footprint point from the origin, plus a margin for rounding
         self._footprint_reach = float(np.hypot(self._footprint[:, 0], self._footprint[:, 1]).max()) + 0.01
         self._overlap_memo: tuple | None = None
+        if self.nav is not None and self.nav.size:
+            # Once now, so that SciPy's first-call allocations come with the set-up, not with the
+            # first contact mid-run (a long-running simulator's memory stays flat).
+            self._normals_near(float(x), float(y))
         self.reset(x, y, yaw)
 
     # ------------------------------------------------------------------ state
