@@ -52,13 +52,15 @@ DEFAULT_OUTPUT = Path("runs") / "sim"
 progress_listeners: list[Callable[[dict], None]] = []
 
 
-def world_ground_truth(world_path: Path | None, generate: int | None = None) -> np.ndarray:
+def world_ground_truth(world_path: Path | None, generate: int | None = None,
+                       world: Any = None) -> np.ndarray:
     """The ground truth the mission is scored against: the world's own map (a ``--world``
-    file, ``World.generate(N)``'s map, or the default world's ``calibration_images/map_bw.png``)."""
+    file, ``World.generate(N)``'s map -- of ``world`` when it is already built -- or the default
+    world's ``calibration_images/map_bw.png``)."""
     from supporting_functions import DEFAULT_GROUND_TRUTH, load_ground_truth
 
     if world_path is None and generate is not None:
-        return ground_truth_of(build_world(generate=generate))
+        return ground_truth_of(world if world is not None else build_world(generate=generate))
     return load_ground_truth(world_path or DEFAULT_GROUND_TRUTH)
 
 
@@ -238,7 +240,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
     sim = RoverSim(world, fps=args.fps)
     sim.reset(seed=args.seed, yaw=args.yaw)
     start = (sim.dynamics.x, sim.dynamics.y)
-    autopilot = create_autopilot(args.autopilot, world_ground_truth(args.world, args.generate),
+    autopilot = create_autopilot(args.autopilot, world_ground_truth(args.world, args.generate, world),
                                  fps=args.fps, time_budget=args.time_budget)
     video = VideoHook(args.video, args.fps) if args.video else None
     writer = None

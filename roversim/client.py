@@ -442,6 +442,20 @@ class SimClient:
             self.ws = None
 
     # ------------------------------------------------------------------ main loop
+    def _receive(self, timeout: float) -> tuple[str | bytes | None, bool]:
+        """The next message within ``timeout`` s (None: none), and whether the server has gone
+        (then ``stop_reason`` says so); the time is counted as ``receive``."""
+        t0 = time.perf_counter()
+        try:
+            return self.ws.recv(timeout), False
+        except (_Closed, ConnectionError, OSError) as exc:
+            self.disconnected = True
+            self.stop_reason = f"server disconnected: {exc or 'connection closed'}"
+            logger.warning(self.stop_reason)
+            return None, True
+        finally:
+            self.timing["receive"] += time.perf_counter() - t0
+
     def _keep_alive(self, now: float, next_ping: float, last_msg: float,
                     unanswered: int) -> tuple[float, bool]:
         """Send our own ping when due; (the next ping's time, whether the run has stalled: no
@@ -587,16 +601,9 @@ class SimClient:
                         wait = min(wait, self.HOLD_TIMEOUT - (now - held_since))
                 if grace_start is not None and sim.frame == 0:
                     wait = min(poll, max(0.0, grace_start + self.connect_grace - now) + 1e-3)
-                t0 = pc()
-                try:
-                    msg = ws.recv(max(1e-3, wait))
-                except (_Closed, ConnectionError, OSError) as exc:
-                    self.disconnected = True
-                    self.stop_reason = f"server disconnected: {exc or 'connection closed'}"
-                    logger.warning(self.stop_reason)
+                msg, gone = self._receive(max(1e-3, wait))
+                if gone:
                     break
-                finally:
-                    timing["receive"] += pc() - t0
                 if msg is None or isinstance(msg, bytes):
                     continue  # timeout; binary frames are ignored
                 t0 = pc()
@@ -737,16 +744,9 @@ class SimClient:
                 if stalled:
                     break
                 wait = t0 + (sim.frame + 1) / rate - now  # until the next frame is due
-                t1 = pc()
-                try:
-                    msg = ws.recv(max(0.0, min(wait, self.stall_timeout)))
-                except (_Closed, ConnectionError, OSError) as exc:
-                    self.disconnected = True
-                    self.stop_reason = f"server disconnected: {exc or 'connection closed'}"
-                    logger.warning(self.stop_reason)
+                msg, gone = self._receive(max(0.0, min(wait, self.stall_timeout)))
+                if gone:
                     break
-                finally:
-                    timing["receive"] += pc() - t1
                 if msg is None or isinstance(msg, bytes):
                     continue  # a frame is due; binary frames are ignored
                 if catch_up():  # the frame current when it arrived
