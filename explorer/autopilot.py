@@ -16,10 +16,16 @@ simulated seconds = ticks / ``fps``. The simulator sends every frame on up to 3 
 a telemetry whose frame and pose are those of the previous one is a repeat and gets the previous
 answer again (no tick), except that a run of repeats as long as the chains per frame (learnt
 from moving frames) is a new, identical frame (a rover standing still), see :class:`FrameClock`.
+Frames it never saw (a simulator on the wall clock, as Unity, sends the newest frame when an
+answer arrives, so a slow answer skips frames) are counted from the motion: a rover at speed
+``v`` that moved ``d`` since the last frame it saw was away ``d * fps / v`` frames; standing or
+turning in place, the median of that count over the recent moving frames stands in for it.
 
 Ground truth is never used for a decision and neither are the telemetry's ``samples_x/_y``:
 rocks come from the camera's rock mask; ``sample_count`` (samples remaining) tells how many are
-left.
+left. The one use of ``samples_x/_y`` is bookkeeping after the fact: when a pickup ends, the
+sample that vanished from the list names which of the rocks seen was collected (two rocks a few
+metres apart are not confused by distance).
 """
 from __future__ import annotations
 
@@ -36,7 +42,7 @@ from autopilots.base import RoverAutopilot
 
 from .control import MAX_STEER, Command, PurePursuit, to_rover_frame
 from .mapping import EvidenceGrid, Rock
-from .planning import EIGHT, PathPlanner, cost_grid, frontier_cells, frontier_clusters
+from .planning import EIGHT, PathPlanner, cost_grid, frontier_cells, frontier_clusters, path_left
 from .recovery import Recovery, StuckDetector, cells_ahead
 
 log = logging.getLogger(__name__)
@@ -45,9 +51,10 @@ log = logging.getLogger(__name__)
 class FrameClock:
     """Simulated ticks from telemetries that may repeat a frame 1..N times.
 
-    ``update(is_new)`` per telemetry returns True when a tick begins. ``chains`` is the initial
-    guess of telemetries per frame; it is re-estimated as the median number of telemetries per
-    distinct frame over the last ``history`` distinct frames.
+    ``update(is_new, frames)`` per telemetry returns True when a tick begins; a new frame
+    advances the clock by ``frames`` ticks (1, or more when frames were skipped). ``chains`` is
+    the initial guess of telemetries per frame; it is re-estimated as the median number of
+    telemetries per distinct frame over the last ``history`` distinct frames.
     """
 
     def __init__(self, chains: int = 3, history: int = 31) -> None:
@@ -57,7 +64,7 @@ class FrameClock:
         self._run = 0  # telemetries of the current distinct frame
         self._runs: collections.deque = collections.deque(maxlen=history)
 
-    def update(self, is_new: bool) -> bool:
+    def update(self, is_new: bool, frames: int = 1) -> bool:
         if is_new or self.tick < 0:
             if self._run:
                 self._runs.append(self._run)
@@ -65,13 +72,13 @@ class FrameClock:
                 self.chains = max(1, runs[len(runs) // 2])
             self._run = 1
             self._since = 0
-            self.tick += 1
+            self.tick += max(1, int(frames)) if self.tick >= 0 else 1
             return True
         self._run += 1
         self._since += 1
         if self._since >= self.chains:
             self._since = 0
-            self.tick += 1
+            self.tick += max(1, int(frames))
             return True
         return False
 
@@ -83,7 +90,14 @@ class ExplorerAutopilot(RoverAutopilot):
     Options (simulated seconds, metres): ``fps`` frames per simulated second (the clock);
     ``chains`` telemetries per frame expected at first; ``time_budget`` s after which it goes
     home whatever is left; ``replan_every`` ticks between replans; ``arrive`` m from the start
-    that counts as home; ``approach_timeout`` s before a rock is given up.
+    that counts as home; ``approach_timeout`` s before a rock is given up for now (a rock seen
+    is tried again, from another side, while time remains: at most ``rock_attempts`` times);
+    ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up.
+
+    Stopping rule: with every sample in, exploring stops once the map has grown by less than
+    ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
+    when the unknown area behind it (``planning.unknown_behind``, within ``behind_radius`` m)
+    is at least ``stale_area`` m^2 plus ``area_per_metre`` per metre of path to it.
     """
 
     OPTIONS = ("fps", "time_budget")  # from the command line (autopilots.registry)
@@ -102,7 +116,10 @@ class ExplorerAutopilot(RoverAutopilot):
     min_frontier: int = 3
     stale_after: float = 60.0
     stale_gain: float = 0.01
-    stale_frontier: int = 10
+    stale_area: int = 25
+    area_per_metre: float = 0.1
+    behind_radius: float = 6.0
+    rock_attempts: int = 6
     search_seen: float = 50.0
     rock_reach: float = 5.0
     measure_work: bool = True
@@ -120,7 +137,8 @@ class ExplorerAutopilot(RoverAutopilot):
         self.start_pose: tuple[float, float, float] | None = None
         self.path: np.ndarray | None = None
         self.goal: tuple[int, int] | None = None
-        self.goal_since = 0
+        self.goal_since = 0  # tick of the last metre of progress towards the goal
+        self._goal_left = math.inf  # m of path left at that progress
         self.target_rock: Rock | None = None
         self.approach_since = 0
         self.backoff_until = -1
@@ -145,6 +163,9 @@ class ExplorerAutopilot(RoverAutopilot):
         self._prev_frame = None
         self._prev_pose = None
         self._grid_costs = None
+        self._skips: collections.deque = collections.deque(maxlen=31)  # recent frames-since counts
+        self._samples_seen: list[tuple[float, float]] | None = None  # the telemetry's list
+        self._samples_at_pickup: list[tuple[float, float]] | None = None
 
     # ------------------------------------------------------------------ API
     @property
@@ -210,20 +231,24 @@ class ExplorerAutopilot(RoverAutopilot):
     # ------------------------------------------------------------------ one telemetry
     def drive(self, telemetry, frame) -> None:
         if not self.measure_work:
-            self._drive(frame)
+            self._drive(frame, telemetry)
             return
         t0, c0 = time.perf_counter(), time.thread_time()
         try:
-            self._drive(frame)
+            self._drive(frame, telemetry)
         finally:  # measurement only: no decision reads these clocks
             self.work_ms.append((time.perf_counter() - t0) * 1e3)
             self.work_cpu_ms.append((time.thread_time() - c0) * 1e3)
 
-    def _drive(self, frame) -> None:
+    def _drive(self, frame, telemetry=None) -> None:
         rover = self.rover
+        if telemetry is not None:
+            xs, ys = getattr(telemetry, "samples_x", None), getattr(telemetry, "samples_y", None)
+            if xs is not None and ys is not None:
+                self._samples_seen = list(zip(map(float, xs), map(float, ys)))
         pose = (float(rover.pos[0]), float(rover.pos[1]), float(rover.yaw))
         new_frame = frame is not self._prev_frame or pose != self._prev_pose
-        if not self.clock.update(new_frame):
+        if not self.clock.update(new_frame, self._frames_since(pose, new_frame)):
             self._emit(self.cmd, pickup=False)  # a repeat of the frame just answered
             return
         tick = self.clock.tick
@@ -247,6 +272,29 @@ class ExplorerAutopilot(RoverAutopilot):
         rover.mode = self.mode
         self._emit(cmd, pickup)
 
+    #: the motion-based count of skipped frames: only at ``SKIP_MIN_SPEED`` m/s or more, only
+    #: from ``SKIP_MIN_RATIO`` frames' worth of motion (in lock-step, 1 frame's worth), at most
+    #: ``SKIP_MAX`` frames at once
+    SKIP_MIN_SPEED = 0.5
+    SKIP_MIN_RATIO = 1.6
+    SKIP_MAX = 15
+
+    def _frames_since(self, pose: tuple[float, float, float], new_frame: bool) -> int:
+        """Frames since the last one seen: from the motion when moving (1 unless the rover,
+        at a steady speed, covered clearly more than a frame's distance), else the median of
+        the recent moving counts."""
+        prev = self._prev_pose
+        v = abs(float(self.rover.vel or 0.0))
+        if new_frame and prev is not None and v >= self.SKIP_MIN_SPEED:
+            ratio = math.hypot(pose[0] - prev[0], pose[1] - prev[1]) * self.fps / v
+            frames = min(int(round(ratio)), self.SKIP_MAX) if ratio >= self.SKIP_MIN_RATIO else 1
+            self._skips.append(frames)
+            return frames
+        if not self._skips:
+            return 1
+        recent = sorted(self._skips)
+        return recent[len(recent) // 2]
+
     def _emit(self, cmd: Command, pickup: bool) -> None:
         rover = self.rover
         rover.throttle = float(cmd.throttle)
@@ -262,6 +310,8 @@ class ExplorerAutopilot(RoverAutopilot):
 
         # Picking up: wait; when it ends the nearest rock is in the bed.
         if rover.picking_up:
+            if not self.was_picking:
+                self._samples_at_pickup = self._samples_seen
             self.was_picking = True
             self.mode = "pickup"
             self.detector.reset()
@@ -318,10 +368,13 @@ class ExplorerAutopilot(RoverAutopilot):
             return stop, False
         if self.mode == "explore" and self.goal is not None:
             gx, gy = self.goal[0] + 0.5, self.goal[1] + 0.5
+            left = path_left(self.path, pose)
+            if left < self._goal_left - 1.0:  # a metre of progress: the timeout starts again
+                self._goal_left, self.goal_since = left, tick
             if math.hypot(pose[0] - gx, pose[1] - gy) <= 1.5 or \
                     tick - self.goal_since > self.goal_timeout * self.fps:
                 self._exhaust(self.goal, 2.5)
-                self.path = None
+                self.goal, self.path = None, None
                 self.last_plan = -10 ** 9
                 return Command(0.0, 0.5, 0.0), False
         clearance = self._clearance(pose)
@@ -342,13 +395,39 @@ class ExplorerAutopilot(RoverAutopilot):
         return 1.0
 
     # ------------------------------------------------------------------ events
+    def _vanished_sample(self) -> tuple[float, float] | None:
+        """The sample that left the telemetry's list during the pickup just ended, if exactly
+        one did (else None: no list, or the list did not change)."""
+        before, after = self._samples_at_pickup, self._samples_seen
+        if not before or after is None or len(after) != len(before) - 1:
+            return None
+        gone = [p for p in before if min((math.hypot(p[0] - q[0], p[1] - q[1]) for q in after),
+                                         default=math.inf) > 0.05]
+        return gone[0] if len(gone) == 1 else None
+
     def _picked_up(self, pose) -> None:
-        rock = self.grid.rocks.nearest(pose[0], pose[1], ("pending", "abandoned"))
-        if rock is not None and rock.distance(pose[0], pose[1]) < 3.0:
-            rock.state = "collected"
-            for other in self.grid.rocks.rocks:  # duplicate sightings of the same rock
-                if other.state != "collected" and other.distance(rock.x, rock.y) < 3.0:
-                    other.state = "collected"
+        """A pickup ended: mark the rock collected, with its duplicate sightings.
+
+        When the telemetry's sample list says which sample vanished, the sightings nearer to it
+        than to any sample still listed are that rock; otherwise (no list) the nearest rock
+        within 3 m of the rover and the sightings within 3 m of it."""
+        before, gone = self._samples_at_pickup, self._vanished_sample()
+        self._samples_at_pickup = None
+        if gone is not None:
+            left = [p for p in before if p != gone]
+            for rock in self.grid.rocks.rocks:
+                if rock.state == "collected":
+                    continue
+                d = rock.distance(*gone)
+                if d < 3.0 and all(d < rock.distance(*p) for p in left):
+                    rock.state = "collected"
+        else:
+            rock = self.grid.rocks.nearest(pose[0], pose[1], ("pending", "abandoned"))
+            if rock is not None and rock.distance(pose[0], pose[1]) < 3.0:
+                rock.state = "collected"
+                for other in self.grid.rocks.rocks:  # duplicate sightings of the same rock
+                    if other.state != "collected" and other.distance(rock.x, rock.y) < 3.0:
+                        other.state = "collected"
         self.collected += 1
         self.target_rock = None
         self.mode = "explore"
@@ -379,6 +458,8 @@ class ExplorerAutopilot(RoverAutopilot):
         if rock is not None:
             rock.state = "abandoned"
             rock.attempts += 1
+            if rock.cell is not None:
+                rock.approaches.append(rock.cell)
             log.info("%s: abandoning the rock at (%.1f, %.1f): %s", self.name, rock.x, rock.y, why)
         self.target_rock = None
         self.mode = "explore"
@@ -451,11 +532,7 @@ class ExplorerAutopilot(RoverAutopilot):
                 # The nearest reachable free cell, within 2.5 m, else within rock_reach m with a
                 # clear line to the rock (a rock in a nook: the path ends straight at it), else,
                 # once only the search is left, any within rock_reach m.
-                cell = self.planner.best_cell_near(rock.x, rock.y, 2.5, grid.free) or \
-                    self.planner.best_cell_near(rock.x, rock.y, self.rock_reach, grid.free,
-                                                sight=self.grid.obstacle | blocked, sight_slack=2.0)
-                if cell is None and self.searching:  # the last resort: straight in from nearby
-                    cell = self.planner.best_cell_near(rock.x, rock.y, self.rock_reach, grid.free)
+                cell = self._rock_cell(rock, grid, blocked)
                 if cell is None:
                     continue
                 c = self.planner.cost_to(cell)
@@ -465,6 +542,7 @@ class ExplorerAutopilot(RoverAutopilot):
                 if best is not self.target_rock:
                     self.target_rock = best
                     self.approach_since = tick
+                best.cell = best_cell
                 self.mode = "approach"
                 self._set_path(best_cell, tick)
                 if self.path is not None:
@@ -476,9 +554,11 @@ class ExplorerAutopilot(RoverAutopilot):
                     self._abandon_rock("no path")
                 self.mode = "explore"
 
-        cells = frontier_cells(grid.free, self.grid.known()) & ~self.exhausted
+        known = self.grid.known()
+        cells = frontier_cells(grid.free, known) & ~self.exhausted
         fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
-                                   min_size=self.min_frontier)
+                                   min_size=self.min_frontier, unknown=~known,
+                                   behind_radius=self.behind_radius, min_behind=self.stale_area)
         if self._exploring_stale(tick, fronts):
             self.frontiers_exhausted = True
             self._go_home(f"all samples collected, map unchanged for {self.stale_after:.0f} s")
@@ -494,16 +574,20 @@ class ExplorerAutopilot(RoverAutopilot):
             return
         self.unreachable_plans = 0
         if not fronts:
-            retry = [r for r in self.grid.rocks.rocks if r.state == "abandoned" and r.attempts < 2]
-            if retry and self.rover.sample_count > 0:
+            # A rock seen is never given up while time remains: try it again (each approach
+            # picks the side with the most room, see _rock_cell).
+            retry = [r for r in self.grid.rocks.rocks
+                     if r.state == "abandoned" and r.attempts < self.rock_attempts]
+            if retry and self.rover.sample_count > 0 and self.sim_time < self.time_budget:
                 for r in retry:
                     r.state = "pending"
                 self.path = None
                 return
             if self.rover.sample_count > 0:
                 # The map is done but samples are missing: they sit at wall feet the camera has
-                # not looked at from close (a nook, behind a boulder). Visit those next.
-                fronts = frontier_clusters(self._search_cells(grid), costs, pose=pose,
+                # not looked at from close (a nook, behind a boulder), or behind a frontier too
+                # small to explore for the map (a pocket off a corridor). Visit those next.
+                fronts = frontier_clusters(self._search_cells(grid) | cells, costs, pose=pose,
                                            turn_weight=self.turn_weight)
                 if fronts and not self.searching:
                     log.info("%s: map explored at %.1f s, %d sample(s) missing: searching the "
@@ -527,20 +611,26 @@ class ExplorerAutopilot(RoverAutopilot):
         if self.goal is None or chosen.goal != self.goal:
             if self.goal is None or math.hypot(chosen.goal[0] - self.goal[0],
                                                chosen.goal[1] - self.goal[1]) > 3.0:
-                self.goal_since = tick
+                self.goal_since, self._goal_left = tick, math.inf
         self._set_path(chosen.goal, tick)
 
+    def pays(self, front) -> bool:
+        """Whether a frontier is worth its trip: the unknown area behind it (m^2) is at least
+        ``stale_area`` plus ``area_per_metre`` per metre of path cost to it."""
+        return front.behind is not None and \
+            front.behind >= self.stale_area + self.area_per_metre * front.cost
+
     def _exploring_stale(self, tick: int, fronts: list) -> bool:
-        """Whether exploring no longer pays: every sample is in, only small frontier clusters
-        (under ``stale_frontier`` cells) are left, and the navigable map grew by less than
-        ``stale_gain`` over the last ``stale_after`` s of that (the clock restarts while samples
-        remain, so the time spent fetching the last one does not count)."""
+        """Whether exploring no longer pays: every sample is in, no frontier left pays for its
+        trip (``pays``), and the navigable map grew by less than ``stale_gain`` over the last
+        ``stale_after`` s of that (the clock restarts while samples remain, so the time spent
+        fetching the last one does not count)."""
         count = int(np.count_nonzero(self.grid.navigable))
         if self._gain_ref is None or self.rover.sample_count > 0 or \
                 count >= self._gain_ref[1] * (1.0 + self.stale_gain):
             self._gain_ref = (tick, count)
             return False
-        if any(f.size >= self.stale_frontier for f in fronts):
+        if any(self.pays(f) for f in fronts):
             return False
         return tick - self._gain_ref[0] > self.stale_after * self.fps
 
@@ -569,6 +659,24 @@ class ExplorerAutopilot(RoverAutopilot):
             return False
         labels, n = ndimage.label(cells, structure=EIGHT)
         return bool(n) and int(np.bincount(labels.ravel())[1:].max()) >= self.min_frontier
+
+    def _rock_cell(self, rock: Rock, grid, blocked: np.ndarray) -> tuple[int, int] | None:
+        """Where to drive to collect ``rock``: the nearest reachable free cell within 2.5 m,
+        else within ``rock_reach`` m with a clear line to the rock (a rock in a nook: the path
+        ends straight at it), else, once only the search is left, any within ``rock_reach`` m.
+        A rock given up before is approached by the side with the most free space round it,
+        away from the cells its earlier approaches ended at."""
+        retry = rock.attempts > 0
+        room = grid.clearance if retry else None
+        avoid = rock.approaches if retry else None
+        near = self.planner.best_cell_near
+        cell = near(rock.x, rock.y, 2.5, grid.free, room=room, avoid=avoid) or \
+            near(rock.x, rock.y, self.rock_reach, grid.free, sight=self.grid.obstacle | blocked,
+                 sight_slack=2.0, room=room, avoid=avoid)
+        if cell is None and (self.searching or retry):  # the last resort: straight in from nearby
+            cell = near(rock.x, rock.y, self.rock_reach, grid.free, room=room, avoid=avoid) or \
+                near(rock.x, rock.y, self.rock_reach, grid.free)
+        return cell
 
     def _set_path(self, goal: tuple[int, int] | None, tick: int) -> None:
         self.goal = goal

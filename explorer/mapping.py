@@ -74,6 +74,8 @@ class Rock:
     attempts: int = 0  # approaches given up so far
     last_xy: tuple[float, float] | None = None  # position of the latest sighting, m
     last_range: float = float("inf")  # its distance from the rover, m
+    cell: tuple[int, int] | None = None  # (x, y) the current approach ends at
+    approaches: list = dataclasses.field(default_factory=list)  # cells of approaches given up
 
     def distance(self, x: float, y: float) -> float:
         return math.hypot(self.x - x, self.y - y)
@@ -82,8 +84,13 @@ class Rock:
 class RockCatalog:
     """The rocks seen so far, merged by position."""
 
-    def __init__(self, merge_radius: float = 2.5) -> None:
+    def __init__(self, merge_radius: float = 2.5, distinct_range: float = 4.0,
+                 distinct_offset: float = 1.0) -> None:
         self.merge_radius = merge_radius
+        # a sighting from within distinct_range m that lands over distinct_offset m from a
+        # collected rock is another rock (near sightings are good to ~0.3 m)
+        self.distinct_range = distinct_range
+        self.distinct_offset = distinct_offset
         self.rocks: list[Rock] = []
 
     def add(self, x: float, y: float, tick: int, weight: float = 1.0,
@@ -99,7 +106,13 @@ class RockCatalog:
             best = Rock(x, y, last_seen=tick, weight=weight, last_xy=(x, y), last_range=distance)
             self.rocks.append(best)
             return best
-        if best.state == "collected":  # a rock we already carry cannot be seen there
+        if best.state == "collected":
+            # A rock we already carry cannot be seen there, unless a close, clear sighting
+            # puts another rock beside it (two samples a couple of metres apart).
+            if distance > self.distinct_range or best.distance(x, y) <= self.distinct_offset:
+                return best
+            best = Rock(x, y, last_seen=tick, weight=weight, last_xy=(x, y), last_range=distance)
+            self.rocks.append(best)
             return best
         total = best.weight + weight
         best.x = (best.x * best.weight + x * weight) / total

@@ -23,11 +23,17 @@ cell, and the chosen cluster minimises
 
 (cheap to reach and large), excluding cells already given up (``exhausted``).
 
+Area behind a frontier. A small frontier may open onto a large unseen region (a narrow
+corridor mouth), so whether a frontier still pays for its trip is judged by the unknown area
+behind it, not by its own size: ``unknown_behind`` floods from the cluster through unknown
+cells, at most ``radius`` m (8-connected steps), and counts the cells reached (m^2).
+
 Frames: world cells, 1 cell = 1 m, arrays ``grid[y, x]``; a cell's centre is (x + 0.5, y + 0.5).
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from scipy import ndimage
@@ -79,6 +85,7 @@ class Frontier:
     goal: tuple[int, int]  # (x, y)
     cost: float
     score: float
+    behind: int | None = None  # unknown cells behind it (``unknown_behind``), when asked for
 
     @property
     def size(self) -> int:
@@ -88,13 +95,18 @@ class Frontier:
 def frontier_clusters(frontier: np.ndarray, costs: np.ndarray, gain_weight: float = 1.0,
                       gain_cap: int = 30, exhausted: np.ndarray | None = None,
                       min_size: int = 1, pose: tuple[float, float, float] | None = None,
-                      turn_weight: float = 0.0) -> list[Frontier]:
+                      turn_weight: float = 0.0, unknown: np.ndarray | None = None,
+                      behind_radius: float = 6.0, min_behind: int | None = None) -> list[Frontier]:
     """Reachable frontier clusters, best first.
 
     ``costs`` is the cumulative path cost from the rover (``inf`` = unreachable);
     ``exhausted`` (bool ``[y, x]``) cells never count as frontier. With ``pose`` (x, y m, yaw
     deg) a goal at bearing ``b`` from the heading costs ``turn_weight * |b| / 180`` more (turning
     round is slow: in place at 45 deg/s, and the way back is usually mapped already).
+    With ``unknown`` (bool ``[y, x]``, cells not yet covered) each cluster's ``behind`` is the
+    unknown area behind it within ``behind_radius`` m (``unknown_behind``), and a cluster
+    smaller than ``min_size`` is still offered when ``min_behind`` or more unknown cells lie
+    behind it (a narrow corridor mouth).
     """
     if exhausted is not None:
         frontier = frontier & ~exhausted
@@ -111,16 +123,37 @@ def frontier_clusters(frontier: np.ndarray, costs: np.ndarray, gain_weight: floa
     out = []
     for s, e in zip(starts, ends):
         size = int(e - s)
-        if size < min_size or not np.isfinite(c[s]):
+        if not np.isfinite(c[s]):
+            continue
+        cells = np.stack([ys[s:e], xs[s:e]], axis=1)
+        behind = None if unknown is None else unknown_behind(cells, unknown, behind_radius)
+        if size < min_size and (behind is None or min_behind is None or behind < min_behind):
             continue
         score = float(c[s]) - gain_weight * min(size, gain_cap)
         if pose is not None and turn_weight:
             bearing = np.degrees(np.arctan2(ys[s] + 0.5 - pose[1], xs[s] + 0.5 - pose[0])) - pose[2]
             score += turn_weight * abs((bearing + 180.0) % 360.0 - 180.0) / 180.0
-        out.append(Frontier(np.stack([ys[s:e], xs[s:e]], axis=1), (int(xs[s]), int(ys[s])),
-                            float(c[s]), score))
+        out.append(Frontier(cells, (int(xs[s]), int(ys[s])), float(c[s]), score, behind))
     out.sort(key=lambda f: f.score)
     return out
+
+
+def unknown_behind(cells: np.ndarray, unknown: np.ndarray, radius: float = 6.0) -> int:
+    """Unknown cells (m^2) reachable from frontier ``cells`` ((N, 2) as (y, x)) through
+    ``unknown`` cells (bool ``[y, x]``) in at most ``radius`` 8-connected steps: a cheap, bounded
+    estimate of the unseen area a visit to the frontier may reveal. Worked on the window round
+    the cluster, so it costs little whatever the map's size."""
+    r = int(math.ceil(radius))
+    y0, x0 = np.maximum(cells.min(axis=0) - r - 1, 0)
+    y1, x1 = np.minimum(cells.max(axis=0) + r + 2, unknown.shape)
+    window = unknown[y0:y1, x0:x1]
+    seed = np.zeros_like(window)
+    seed[cells[:, 0] - y0, cells[:, 1] - x0] = True
+    # the first step leaves the frontier (free cells) for its unknown neighbours
+    reached = ndimage.binary_dilation(seed, structure=EIGHT) & window
+    if r > 1 and reached.any():
+        reached = ndimage.binary_dilation(reached, structure=EIGHT, iterations=r - 1, mask=window)
+    return int(np.count_nonzero(reached))
 
 
 class PathPlanner:
@@ -157,15 +190,19 @@ class PathPlanner:
         return smooth_path(rc[:, ::-1] + 0.5)
 
     def best_cell_near(self, x: float, y: float, radius: float, free: np.ndarray,
-                       sight: np.ndarray | None = None, sight_slack: float = 1.0
-                       ) -> tuple[int, int] | None:
+                       sight: np.ndarray | None = None, sight_slack: float = 1.0,
+                       room: np.ndarray | None = None, room_weight: float = 4.0,
+                       avoid: list[tuple[int, int]] | None = None) -> tuple[int, int] | None:
         """The cheapest reachable free cell within ``radius`` m of world point (x, y), with the
         distance to the point counted too (cost + 2 * distance), or None.
 
         With ``sight`` (bool ``[y, x]``, True = blocks the view, e.g. decided obstacle) only
         cells with a clear straight line to the point count, up to ``sight_slack`` m short of it
         (the point's own surroundings may be mixed): the last metres to a rock are driven
-        straight at it."""
+        straight at it. With ``room`` (clearance, m, ``[y, x]``) a cell with more free space
+        round it scores better, by ``room_weight`` per metre up to 2 m (an approach with room
+        to turn and back out); cells within 1.5 m of an ``avoid`` cell (x, y) do not count
+        (an approach that failed before)."""
         if self.costs is None:
             return None
         r = int(np.ceil(radius))
@@ -178,6 +215,10 @@ class PathPlanner:
         d = np.hypot(xx + 0.5 - x, yy + 0.5 - y)
         score = self.costs[y0:y1, x0:x1] + 2.0 * d
         ok = (d <= radius) & free[y0:y1, x0:x1]
+        if room is not None:
+            score = score - room_weight * np.minimum(room[y0:y1, x0:x1], 2.0)
+        for ax, ay in avoid or ():
+            ok &= np.hypot(xx - ax, yy - ay) > 1.5
         if sight is not None and ok.any():
             ok[ok] = line_of_sight(xx[ok] + 0.5, yy[ok] + 0.5, x, y, sight, sight_slack)
         score = np.where(ok, score, np.inf)
@@ -185,6 +226,16 @@ class PathPlanner:
         if not np.isfinite(score.flat[i]):
             return None
         return int(xx.flat[i]), int(yy.flat[i])
+
+
+def path_left(path: np.ndarray | None, pose: tuple[float, float, float]) -> float:
+    """Length (m) of ``path`` (world points, m) from its point nearest the rover to its end;
+    ``inf`` without a path."""
+    if path is None or len(path) == 0:
+        return math.inf
+    i = int(np.argmin(np.hypot(path[:, 0] - pose[0], path[:, 1] - pose[1])))
+    rest = path[i:]
+    return float(np.hypot(*np.diff(rest, axis=0).T).sum()) if len(rest) > 1 else 0.0
 
 
 def line_of_sight(xs: np.ndarray, ys: np.ndarray, x: float, y: float, blocks: np.ndarray,

@@ -430,7 +430,7 @@ def test_goes_home_when_no_frontier_is_left_and_completes_there():
 
 def test_goes_home_when_exploring_no_longer_grows_the_map_and_every_sample_is_in():
     def room(samples_left: int, nook_rows: int = 2) -> ExplorerAutopilot:
-        pilot = _pilot(stale_after=20.0, stale_gain=0.01, stale_frontier=10, fps=30.0)
+        pilot = _pilot(stale_after=20.0, stale_gain=0.01, stale_area=25, fps=30.0)
         pilot.rover.sample_count = samples_left
         pilot.grid.nav[5:16, 5:14] = 1000
         pilot.grid.seen_near[:, :] = 1000
@@ -462,7 +462,7 @@ def test_goes_home_when_exploring_no_longer_grows_the_map_and_every_sample_is_in
     assert pilot.mode == "explore"
     pilot._plan(5 + 82 * 30, (10.5, 10.5, 0.0))
     assert pilot.mode == "home"
-    # A large frontier left (a whole unseen side of the room): keep exploring.
+    # A frontier with a large unseen area behind it (a whole side of the room): keep exploring.
     pilot = room(0, nook_rows=11)
     for t in (5, 5 + 30 * 30, 5 + 60 * 30):
         pilot._plan(t, (10.5, 10.5, 0.0))
@@ -605,3 +605,163 @@ def test_rock_catalog_trusts_near_sightings_and_merges_duplicates():
     assert other is not far and len(cat.pending(min_sightings=1)) == 2
     far.state = "collected"
     assert cat.add(11.4, 10.1, 3) is far and far.sightings == 2  # a carried rock learns nothing
+
+
+# --------------------------------------------------------------------------- issue #16
+def test_unknown_behind_counts_the_unseen_area_past_a_small_frontier():
+    """A 2-cell corridor mouth opening onto a large unseen region is worth more than a 2-cell
+    pocket, though both frontiers are the same size."""
+    unknown = np.zeros((40, 40), bool)
+    unknown[10:30, 12:40] = True  # a big unseen region east of x = 12
+    mouth = np.array([[14, 11], [15, 11]])  # (y, x) free cells at its edge
+    assert planning.unknown_behind(mouth, unknown, radius=6.0) == 12 * 6 + 6 * 0  # 10..20 x 12..17
+    pocket = np.zeros_like(unknown)
+    pocket[14:16, 12:14] = True
+    assert planning.unknown_behind(mouth, pocket, radius=6.0) == 4
+    # bounded: a larger radius sees more of the big region, never more than is unknown
+    assert planning.unknown_behind(mouth, unknown, radius=10.0) > 72
+    assert planning.unknown_behind(mouth, unknown, radius=100.0) == int(unknown.sum())
+
+
+def test_a_region_behind_a_small_frontier_keeps_the_rover_exploring():
+    """The early stop of issue #16: only a 2-cell frontier is left, but a whole region lies
+    behind it; the map has not grown for longer than stale_after. Exploring must go on."""
+    pilot = _pilot(stale_after=20.0, stale_gain=0.01, stale_area=25, fps=30.0)
+    pilot.rover.sample_count = 0
+    pilot.grid.nav[5:16, 5:14] = 1000  # a known room
+    pilot.grid.nav[10:12, 14] = 1000  # its 2-cell-wide exit east
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.grid.seen_near[2:30, 15:40] = 0  # beyond the exit: a large region never seen
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    for t in (5, 5 + 30 * 30, 5 + 60 * 30):  # a minute without growth
+        pilot._plan(t, (10.5, 10.5, 0.0))
+    assert pilot.mode == "explore" and pilot.goal is not None and pilot.goal[0] >= 13
+    # The same exit with only a pocket behind it: stale, home.
+    pilot = _pilot(stale_after=20.0, stale_gain=0.01, stale_area=25, fps=30.0)
+    pilot.rover.sample_count = 0
+    pilot.grid.nav[5:16, 5:14] = 1000
+    pilot.grid.nav[10:12, 14] = 1000
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.grid.seen_near[10:12, 15:17] = 0
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    pilot._plan(5, (10.5, 10.5, 0.0))
+    assert pilot.mode == "home"  # a 2-cell frontier with a pocket behind it: not worth a trip
+
+
+def test_a_long_trip_to_a_frontier_is_not_given_up_while_it_makes_progress():
+    """The frontier timeout counts time without progress along the path, not time since the
+    goal was chosen (issue #16: a 60 s trip to a corridor mouth was given up at 40 s)."""
+    pilot = _pilot(goal_timeout=10.0, fps=10.0)
+    pilot.goal, pilot.goal_since, pilot.mode = (80, 10), 0, "explore"
+    pilot.path = np.stack([np.linspace(10.5, 80.5, 141), np.full(141, 10.5)], axis=1)
+    pilot.last_plan = 10 ** 9  # no replanning in this test
+    for tick in range(0, 400, 5):  # 40 s at 1 m/s: four timeouts long, always progressing
+        x = 10.5 + tick / 10.0
+        pilot.rover.pos, pilot.rover.vel = (x, 10.5), 1.0
+        pilot._decide(tick, (x, 10.5, 0.0))
+        assert not pilot.exhausted[10, 80], tick
+    for tick in range(400, 400 + 120, 5):  # then it stops moving: given up after 10 s
+        pilot._decide(tick, (50.5, 10.5, 0.0))
+    assert pilot.exhausted[10, 80] and pilot.goal != (80, 10)
+
+
+def _rocks_pilot(samples):
+    pilot = _pilot()
+    pilot._samples_seen = list(samples)
+    return pilot
+
+
+def test_the_pickup_credits_the_rock_whose_marker_vanished_not_the_nearest():
+    """Two samples 2 m apart: the rover stands nearer the second when the first is picked up
+    (the rock it collected is the one that left the telemetry's list)."""
+    a, b = (20.0, 10.0), (22.0, 10.0)
+    pilot = _rocks_pilot([a, b, (60.0, 60.0)])
+    rock_a = pilot.grid.rocks.add(*a, 0, distance=1.0)
+    pilot.grid.rocks.merge_radius = 1.0
+    rock_b = pilot.grid.rocks.add(*b, 0, distance=1.0)
+    assert rock_a is not rock_b
+    pilot.rover.picking_up = True
+    pilot._decide(1, (21.6, 10.0, 0.0))
+    pilot._samples_seen = [b, (60.0, 60.0)]  # a vanished when the pickup ended
+    pilot.rover.picking_up = False
+    pilot._decide(2, (21.6, 10.0, 0.0))
+    assert rock_a.state == "collected" and rock_b.state == "pending"
+    # without a sample list, the nearest rock within 3 m (here: wrongly b) is credited
+    pilot = _rocks_pilot([])
+    pilot._samples_seen = None
+    pilot.grid.rocks.merge_radius = 1.0
+    rock_a, rock_b = pilot.grid.rocks.add(*a, 0), pilot.grid.rocks.add(*b, 0)
+    pilot.rover.picking_up = True
+    pilot._decide(1, (21.6, 10.0, 0.0))
+    pilot.rover.picking_up = False
+    pilot._decide(2, (21.6, 10.0, 0.0))
+    assert rock_b.state == "collected"
+
+
+def test_a_second_rock_beside_a_collected_one_is_a_new_rock():
+    cat = mapping.RockCatalog(merge_radius=2.5)
+    first = cat.add(20.0, 10.0, 0, distance=1.0)
+    first.state = "collected"
+    assert cat.add(20.3, 10.0, 5, distance=1.5) is first  # the rock in the bed: ignored
+    assert cat.add(22.0, 10.0, 6, distance=8.0) is first  # far sighting: too vague to tell
+    second = cat.add(22.0, 10.0, 7, distance=2.0)  # near and 2 m off: another rock
+    assert second is not first and second.state == "pending" and len(cat.rocks) == 2
+
+
+def test_a_rock_given_up_is_tried_again_from_the_roomiest_other_side():
+    """A rock seen is never given up while time remains: after an approach fails, the next one
+    ends at another cell, with more free space round it."""
+    pilot = _pilot()
+    pilot.rover.sample_count = 1
+    pilot.grid.nav[5:16, 5:30] = 1000  # a known room, 11 x 25 m
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.grid.seen_close[:, :] = 1000
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    rock = pilot.grid.rocks.add(17.5, 6.0, 0, distance=2.0)  # by the south wall
+    rock.sightings = 3
+    pilot._plan(5, (10.5, 10.5, 0.0))
+    assert pilot.mode == "approach" and pilot.target_rock is rock
+    first = rock.cell
+    for attempt in range(1, pilot.rock_attempts):
+        pilot._abandon_rock("timeout")
+        assert rock.state == "abandoned" and rock.approaches[-1] == rock.cell
+        pilot._plan(5 + attempt, (10.5, 10.5, 0.0))  # no frontier left: the rock again
+        pilot._plan(6 + attempt, (10.5, 10.5, 0.0))
+        assert pilot.mode == "approach" and pilot.target_rock is rock, attempt
+        assert all(math.dist(rock.cell, c) > 1.5 for c in rock.approaches), attempt
+    clearance = pilot._grid_costs.clearance
+    assert clearance[rock.cell[1], rock.cell[0]] >= clearance[first[1], first[0]]
+    # out of time: not tried again
+    pilot._abandon_rock("timeout")
+    pilot.clock.tick = int(pilot.time_budget * pilot.fps) + 1
+    pilot._plan(10 ** 5, (10.5, 10.5, 0.0))
+    assert pilot.target_rock is None
+
+
+@pytest.mark.parametrize("every", [1, 2, 3])
+def test_the_explorer_clock_counts_frames_it_never_saw(every):
+    """On Unity's clock a slow autopilot sees only every n-th frame (the simulator sends the
+    newest one when an answer arrives). The explorer's simulated time must still follow the
+    simulator's while it drives (issue #16): 40 simulated s on the default world, the autopilot
+    answering 1 frame in ``every`` (3 chains each), the commands held in between."""
+    from autopilots.registry import create_autopilot
+    from roversim.simulator import RoverSim, build_world, ground_truth_of
+    from roversim.wire import decode_packet, encode_event, parse_command
+
+    world = build_world()
+    sim = RoverSim(world)
+    sim.reset(seed=0)
+    pilot = create_autopilot("explorer", ground_truth_of(world))
+    tel = sim.telemetry()
+    while sim.time < 40.0:
+        if sim.frame % every == 0:
+            for _ in range(3):
+                event, payload = pilot.step(tel, now=None)
+                packet = decode_packet(encode_event(event, payload))
+                sim.apply(parse_command(packet.name, packet.data, sim.locale))
+        tel, _ = sim.step()
+    sim.close()
+    seen = sim.frame // every
+    assert pilot.clock.tick >= 0.9 * (sim.frame - every), (pilot.clock.tick, sim.frame, seen)
+    assert pilot.clock.tick <= 1.1 * sim.frame, (pilot.clock.tick, sim.frame)
+    assert pilot.summary()["mapped_percent"] > 3.0  # it drove and mapped meanwhile
