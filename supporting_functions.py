@@ -5,7 +5,8 @@ This module keeps the Udacity starter's name and role (``update_rover`` and
 
 * ``RoverState``: the whole state of one rover, created per connection.
 * ``map_statistics``: the starter's scoring (mapped %, fidelity %, rocks
-  located) as a function of the world map and the ground truth.
+  located) as a function of the world map and the ground truth; its formulas are
+  ``formats.scoring``'s, which the simulator's grader uses too.
 * ``map_view`` and ``create_output_images``: the map and vision insets.
 
 The telemetry parser (``parse_telemetry``, ``Telemetry``, ``TelemetryError``, a strict,
@@ -33,6 +34,7 @@ from compiled import kernels
 
 # The telemetry format and its parser live in formats.telemetry (shared with the simulator);
 # they are re-exported here, where the starter's users look for them.
+from formats.scoring import LOCATED_WITHIN_M2, located_samples, mapped_and_fidelity
 from formats.telemetry import (IMAGE_SHAPE, TELEMETRY_KEYS, Telemetry, TelemetryError,  # noqa: F401
                                decode_image, parse_float, parse_number_list, parse_telemetry)
 
@@ -193,10 +195,6 @@ def map_statistics(worldmap: np.ndarray, ground_truth: np.ndarray,
                            samples_pos)
 
 
-#: A rock cell closer than this to a sample (squared distance, m^2) locates it.
-LOCATED_WITHIN_M2 = 9.0
-
-
 def _is_world_map(a: np.ndarray) -> bool:
     """A (H, W, 3) float32 array, like ``RoverState.worldmap``: what the kernels take."""
     return isinstance(a, np.ndarray) and a.dtype == np.float32 and a.ndim == 3 and a.shape[2] == 3
@@ -214,8 +212,7 @@ def _map_statistics_compiled(worldmap: np.ndarray, truth: np.ndarray, samples_po
     sx, sy = (np.array([p[i] for p in samples], dtype=float) for i in (0, 1))
     good, total, truth_count, found = kernels.map_scores(worldmap, truth, sx, sy,
                                                          LOCATED_WITHIN_M2)
-    mapped = round(100.0 * int(good) / max(int(truth_count), 1), 1)
-    fidelity = round(100.0 * int(good) / int(total), 1) if total else 0.0
+    mapped, fidelity = mapped_and_fidelity(good, total, truth_count)
     located = tuple(bool(v) for v in found) if samples_pos is not None else ()
     return MapStats(mapped, fidelity, sum(located), located)
 
@@ -226,21 +223,10 @@ def _map_statistics(nav_raw: np.ndarray, rock_raw: np.ndarray, truth_raw: np.nda
     nav = nav_raw > 0
     truth = truth_raw > 0
     good = np.count_nonzero(nav & truth)
-    total = np.count_nonzero(nav)
-    mapped = round(100.0 * int(good) / max(int(np.count_nonzero(truth)), 1), 1)
-    fidelity = round(100.0 * int(good) / int(total), 1) if total else 0.0
+    mapped, fidelity = mapped_and_fidelity(good, np.count_nonzero(nav), np.count_nonzero(truth))
     located: tuple[bool, ...] = ()
     if samples_pos is not None:
-        samples = list(zip(*samples_pos))
-        located = (False,) * len(samples)
-        rock = rock_raw > 0
-        # np.nonzero of the 2-D mask, via the flat indices (much faster in NumPy 2).
-        rock_y, rock_x = np.divmod(np.flatnonzero(rock), rock.shape[1])
-        if samples and rock_x.size:
-            # Squared distance (m^2) from every sample to every rock cell.
-            sx, sy = (np.array([p[i] for p in samples], dtype=float)[:, None] for i in (0, 1))
-            d2 = (sx - rock_x) ** 2 + (sy - rock_y) ** 2
-            located = tuple(bool(v) for v in d2.min(axis=1) < 9.0)
+        located = located_samples(rock_raw > 0, list(zip(*samples_pos)))
     return MapStats(mapped, fidelity, sum(located), located)
 
 
