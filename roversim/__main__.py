@@ -5,6 +5,9 @@ simulator in autonomous mode, runs lock-step (``--pace realtime``: on the wall c
 Unity, ``--speed`` simulated seconds per wall second) for ``--duration`` simulated seconds and
 prints the final report as JSON on stdout. Exit codes: 0 = run completed (even if the rover did
 badly), 1 = run ended early (stall / disconnect), 2 = could not connect, 3 = bad arguments.
+
+``python -m roversim --grade OUT_DIR [--server CMD --cwd DIR] [--seeds 0-4]`` grades a RoboND
+solution instead (``roversim.grade``): it scores the map inset the solution sends.
 """
 from __future__ import annotations
 
@@ -78,6 +81,39 @@ def build_parser() -> argparse.ArgumentParser:
                    "rover_drive.py --sim), else on (on the idle 2-core machine a 60 s mission ran "
                    "5.5x real time with it, 4.2x without; two missions at once on 2 cores: the same)")
     add_pace_options(p, who="the server")
+    p.set_defaults(pace=None)  # lockstep, or realtime with --grade (resolved in main)
+    g = p.add_argument_group(
+        "grading (python -m roversim --grade OUT_DIR; README, 'Grade a RoboND solution')",
+        "Drive any RoboND solution's server unchanged and score the map inset it sends with "
+        "Udacity's formulas: grade.json, card.png and inset.png in OUT_DIR, a one-line "
+        "summary on stdout, a progress bar on stderr. --pace defaults to realtime here (a "
+        "solution is judged on the frames it can answer, as in Unity); --pace lockstep is "
+        "allowed and recorded in the grade. On Udacity's map (--world, recognised by its "
+        "fingerprint) the real simulator's 33 spawn points and its start are used. Exit code: "
+        "0 every run went its full duration, 1 a run ended early (the grade says why), 2 the "
+        "server could not be started or reached, 3 bad arguments.")
+    g.add_argument("--grade", type=Path, default=None, metavar="OUT_DIR",
+                   help="grade the solution served on --port (or started with --server) and "
+                   "write the grade into OUT_DIR")
+    g.add_argument("--server", default=None, metavar="COMMAND",
+                   help="start the solution's server with this command (e.g. \"python "
+                   "drive_rover.py\"), wait until it listens on --port, grade, then stop it and "
+                   "every process it started; '{port}' in it is replaced by --port. Its output "
+                   "goes to server_stdout.log / server_stderr.log in the grade's folder")
+    g.add_argument("--cwd", type=Path, default=None, metavar="DIR",
+                   help="folder to run --server in (a solution's code/: the starter reads "
+                   "../calibration_images/map_bw.png from there; default: the current folder)")
+    g.add_argument("--seeds", default=None, metavar="SEEDS",
+                   help="grade several seeds, e.g. 0-4 or 0,2,5: a fresh --server per seed (most "
+                   "solutions keep their map in a module global), one subfolder seed<N> each and "
+                   "summary.json (default: --seed, else 0)")
+    g.add_argument("--server-timeout", type=float, default=60.0, metavar="S",
+                   help="wall-clock seconds to wait for --server to listen (default %(default)s)")
+    g.add_argument("--legacy", action="store_true",
+                   help="put legacy/shim on the server's PYTHONPATH: it restores numpy's removed "
+                   "np.float / np.int aliases and lets cv2.putText draw on float images, for "
+                   "2017-era solutions on today's numpy and OpenCV; it changes no decision")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging on stderr (-vv for debug)")
     return p
 
@@ -89,6 +125,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.fps <= 0 or args.duration <= 0:
         print("--fps and --duration must be positive", file=sys.stderr)
         return 3
+    if args.pace is None:
+        args.pace = "realtime" if args.grade is not None else "lockstep"
+    if args.grade is None:
+        for flag, given in (("--server", args.server), ("--cwd", args.cwd), ("--seeds", args.seeds),
+                            ("--legacy", args.legacy)):
+            if given:
+                print(f"{flag} is a grading option: use it with --grade OUT_DIR", file=sys.stderr)
+                return 3
     if args.speed is not None and args.pace != "realtime":
         print("--speed sets the real-time clock: use it with --pace realtime", file=sys.stderr)
         return 3
@@ -96,6 +140,11 @@ def main(argv: list[str] | None = None) -> int:
     if not (math.isfinite(speed) and speed > 0):
         print("--speed must be a positive number", file=sys.stderr)
         return 3
+
+    if args.grade is not None:
+        from .grade import main as grade_main
+
+        return grade_main(args)
 
     from .client import SimClient
     from .simulator import build_world

@@ -368,6 +368,8 @@ class SimClient:
         self.pings_answered = 0
         self.invalid_packets = 0
         self.sent_frames: list[str] = []  # for tests / debugging (kept short)
+        self.map_inset: object = None  # the last data event's inset_image1 (the world-map inset)
+        self.map_insets = 0  # data events received
         self.timing: dict[str, float] = dict.fromkeys(PHASES, 0.0)  # s, see PHASES
         # pairing answers with telemetries (both paces; see the module docstring)
         self._outstanding: collections.deque[tuple[float, int]] = collections.deque()  # (perf_counter s, frame)
@@ -829,6 +831,9 @@ class SimClient:
         self._note_answer()
         self.sim.apply(cmd)
         self.replies += 1
+        if name == "data" and isinstance(data, dict):
+            self.map_inset = data.get("inset_image1")  # what Unity would show (the grader reads it)
+            self.map_insets += 1
         return max(0, pending - 1), queued + 1
 
     def _record(self, writer: Any, start_stamp: _dt.datetime) -> None:

@@ -469,6 +469,18 @@ class RoverSim:
         self.renderer = None
 
 
+#: The real simulator's 33 rock-sample spawn points on Udacity's map (x, y m; it picks 6 at
+#: random each run). Facts of the simulator, like its start ``world.UDACITY_START_POS``.
+UDACITY_SPAWN_POINTS: tuple[tuple[float, float], ...] = (
+    (97.44, 74.65), (104.56, 80.78), (109.78, 89.84), (113.27, 12.97), (122.28, 51.66),
+    (108.997, 101.96), (144.631, 94.533), (148.776, 109.56), (110.699, 165.008),
+    (103.774, 192.692), (76.22, 71.358), (61.86, 105.154), (39.665, 94.298), (21.724, 102.178),
+    (12.096, 101.04), (21.69, 94.143), (32.631, 99.635), (62.626, 96.247), (62.705, 88.004),
+    (70.31, 87.774), (76.47, 78.364), (82.8, 75.0), (86.03, 83.67), (102.953, 96.36),
+    (106.962, 66.13), (106.115, 53.507), (110.14, 36.94), (117.486, 20.447), (125.22, 99.41),
+    (127.463, 121.259), (116.034, 131.28), (115.726, 151.234), (102.46, 170.09))
+
+
 def build_world(world: Path | None = None, spawn_points: Path | None = None, seed: int = 0,
                 generate: int | None = None, start: tuple[float, float] | None = None):
     """The world as ``python -m roversim`` builds it: ``World.from_map_bw(world, spawn_points,
