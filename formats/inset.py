@@ -45,8 +45,8 @@ JPEG_QUALITY = 75
 NAVIGABLE_BLUE = 128
 #: Green above the half-green ground truth by more than this is white (text or a marker).
 WHITE_EXCESS = 50
-#: Share of the readable pixels whose green must agree with the half-green ground truth for
-#: the inset to be read as the starter's layout.
+#: Share of the readable pixels whose green must agree with the half-green ground truth, on the
+#: navigable cells and on the others, for the inset to be read as the starter's layout.
 MIN_TRUTH_AGREEMENT = 0.95
 #: Re-encoding passes that undo the JPEG's colour blur (see ``_refine``).
 REFINE_PASSES = 2
@@ -94,8 +94,9 @@ class InsetReading:
 
     ``navigable``: cells shown navigable; ``hidden``: cells under the text or a marker, whose
     colour is lost (each takes the reading of the nearest readable cell, in ``navigable``);
-    ``located``: per sample, whether its marker is drawn; ``truth_agreement``: the share of
-    readable pixels whose green agrees with the ground truth overlay (1.0 = exactly it).
+    ``located``: per sample, whether its marker is drawn; ``truth_agreement``: how well the
+    inset's green shows the ground truth (the smaller share of agreeing pixels, on navigable and
+    on other cells; 1.0 = exactly).
     """
 
     navigable: np.ndarray
@@ -170,11 +171,16 @@ def _marker_drawn(world_rgb: np.ndarray, x: float, y: float) -> bool:
 
 
 def _agreement(green: np.ndarray, image_truth: np.ndarray, readable: np.ndarray) -> float:
-    """Share of readable pixels where (green above a quarter) is the ground truth."""
-    count = np.count_nonzero(readable)
-    if not count:
-        return 0.0
-    return float(np.count_nonzero(((green > 64) == image_truth) & readable)) / count
+    """How well green marks the ground truth on the readable pixels: the smaller of the share of
+    navigable pixels with green above a quarter and the share of the others without (so that
+    a map with little navigable ground is not read as agreeing because most of it is dark)."""
+    shown = green > 64
+    shares = []
+    for where, expect in ((image_truth & readable, True), (~image_truth & readable, False)):
+        count = np.count_nonzero(where)
+        if count:
+            shares.append(np.count_nonzero((shown == expect) & where) / count)
+    return float(min(shares)) if shares else 0.0
 
 
 def _why_not_starter(green: np.ndarray, image_truth: np.ndarray, readable: np.ndarray,
@@ -184,8 +190,8 @@ def _why_not_starter(green: np.ndarray, image_truth: np.ndarray, readable: np.nd
             f"ground truth on {100 * agreement:.0f} % of the pixels")
     if _agreement(green, image_truth[::-1], readable) >= MIN_TRUTH_AGREEMENT:
         return lead + " (the map is drawn without the starter's vertical flip)"
-    shown = np.count_nonzero((green > 64) & readable) / max(np.count_nonzero(readable), 1)
-    if shown < 0.2 * np.count_nonzero(image_truth) / image_truth.size:
+    half = np.count_nonzero((green > 96) & (green < 160) & readable)
+    if half < 0.2 * np.count_nonzero(image_truth & readable):
         return lead + " (no half-green ground truth is drawn)"
     return lead + (" (another map is drawn: does the solution score against another "
                    "map_bw.png? pass the one it reads with --world)")

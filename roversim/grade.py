@@ -163,6 +163,9 @@ class _Scorer:
             key = self.problem or "?"
             self.problems[key] = self.problems.get(key, 0) + 1
         c = self.curves
+        if c["t"] and c["t"][-1] == round(t, 3):  # the final figures of the last second
+            for values in c.values():
+                values.pop()
         c["t"].append(round(t, 3))
         c["mapped_percent"].append(mapped)
         c["fidelity_percent"].append(fidelity)
