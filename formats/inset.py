@@ -43,6 +43,8 @@ JPEG_QUALITY = 75
 #: scaled to a mean of 255, so a cell seen less than half as often as the average one is drawn
 #: darker than this (and on screen hardly differs from the black around it).
 NAVIGABLE_BLUE = 128
+#: Blue above this but not above NAVIGABLE_BLUE is a faint cell: counted apart, not navigable.
+FAINT_BLUE = 32
 #: Green above the half-green ground truth by more than this is white (text or a marker).
 WHITE_EXCESS = 50
 #: Share of the readable pixels whose green must agree with the half-green ground truth, on the
@@ -96,13 +98,15 @@ class InsetReading:
     colour is lost (each takes the reading of the nearest readable cell, in ``navigable``);
     ``located``: per sample, whether its marker is drawn; ``truth_agreement``: how well the
     inset's green shows the ground truth (the smaller share of agreeing pixels, on navigable and
-    on other cells; 1.0 = exactly).
+    on other cells; 1.0 = exactly); ``faint``: readable cells drawn a faint blue (above
+    ``FAINT_BLUE``, not above ``NAVIGABLE_BLUE``), which are not counted navigable.
     """
 
     navigable: np.ndarray
     hidden: np.ndarray
     located: tuple[bool, ...]
     truth_agreement: float
+    faint: int = 0
 
 
 def decode_inset_image(b64: str) -> np.ndarray:
@@ -152,6 +156,7 @@ def read_map_inset(b64: str, truth: np.ndarray,
         raise InsetUnreadable(_why_not_starter(rgb[..., 1], image_truth, readable, agreement))
     blue = _refine(rgb, green, hidden)[..., 2]
     navigable = (blue > NAVIGABLE_BLUE)[::-1]
+    faint = int(np.count_nonzero((blue > FAINT_BLUE) & (blue <= NAVIGABLE_BLUE) & readable))
     if hidden_world.any() and not hidden_world.all():
         from scipy import ndimage
 
@@ -159,7 +164,7 @@ def read_map_inset(b64: str, truth: np.ndarray,
                                                  return_indices=True)
         navigable = navigable[nearest[0], nearest[1]]
     return InsetReading(navigable=np.ascontiguousarray(navigable), hidden=hidden_world,
-                        located=located, truth_agreement=round(float(agreement), 4))
+                        located=located, truth_agreement=round(float(agreement), 4), faint=faint)
 
 
 def _marker_drawn(world_rgb: np.ndarray, x: float, y: float) -> bool:

@@ -315,6 +315,7 @@ def _grade(world: Any, seed: int, settings: GradeSettings, report: dict[str, Any
             "rocks_located": located,
             "cells_shown_navigable": int(np.count_nonzero(reading.navigable)) if readable else None,
             "cells_hidden": int(np.count_nonzero(reading.hidden)) if readable else None,
+            "cells_faint": reading.faint if readable else None,
             "truth_agreement": reading.truth_agreement if readable else None,
             "insets_received": client.map_insets,
             "seconds_unreadable": scorer.unreadable_seconds,
