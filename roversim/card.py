@@ -23,18 +23,30 @@ RIGHT, WRONG, MISSED, ROCK, UNSEEN = (0.20, 0.62, 0.95), (0.90, 0.20, 0.20), (0.
     (0.35, 0.35, 0.35), (0.08, 0.08, 0.08)
 
 
+def verdict_text(grade: dict[str, Any]) -> tuple[str, str]:
+    """("PASS at 254 s" / "FAIL" / "NOT GRADED", "challenge met at 512 s" / "challenge not met")."""
+    v = grade["verdict"]
+    if v["passed"]:
+        head = f"PASS at {v['passed_at_s']:.0f} s"
+    else:
+        head = "NOT GRADED" if v["passed"] is None else "FAIL"
+    challenge = f"met at {v['challenge_at_s']:.0f} s" if v["challenge"] else "not met"
+    return head, "challenge " + challenge
+
+
+def pace_text(grade: dict[str, Any]) -> str:
+    """``"realtime x1"`` or ``"lockstep"``."""
+    return grade["pace"] + (f" x{grade['speed']:g}" if grade["speed"] else "")
+
+
 def card_lines(grade: dict[str, Any]) -> tuple[str, list[str]]:
     """(the verdict headline, the facts' lines), as the card prints them, from the grade alone."""
     m, v, rocks, drive = grade["map"], grade["verdict"], grade["rocks"], grade["drive"]
-    if v["passed"]:
-        head = f"PASS at {v['passed_at_s']:.0f} s"
-    elif v["passed"] is None:
-        head = "NOT GRADED: could not read the map inset"
-    else:
-        head = "FAIL"
-    head += "  |  challenge " + (f"met at {v['challenge_at_s']:.0f} s" if v["challenge"]
-                                 else "not met")
-    pace = grade["pace"] + (f" x{grade['speed']:g}" if grade["speed"] else "")
+    verdict, challenge = verdict_text(grade)
+    if v["passed"] is None:
+        verdict += ": could not read the map inset"
+    head = f"{verdict}  |  {challenge}"
+    pace = pace_text(grade)
     if m["readable"]:
         figures = (f"mapped {m['mapped_percent']:.1f} %   fidelity {m['fidelity_percent']:.1f} %   "
                    f"rocks located {m['rocks_located']} of {rocks['samples']}   "

@@ -9,9 +9,9 @@ from the start come from the simulator itself. Nothing here knows the autopilot 
 
 Per seed, OUT_DIR (or OUT_DIR/seed<N> with several seeds) gets ``grade.json`` (below,
 :func:`grade_run`), ``card.png`` (``roversim.card``), ``inset.png`` (the last map inset as
-received), the server's logs when it started one, and ``recording/`` with ``--record``; with
-several seeds ``summary.json``. Time is simulated seconds; positions metres in the world frame
-(1 px of the map = 1 m).
+received) and the server's logs when it started one; with several seeds ``summary.json``.
+``--record DIR`` records each run (``DIR/seed<N>`` with several seeds). Time is simulated
+seconds; positions metres in the world frame (1 px of the map = 1 m).
 """
 from __future__ import annotations
 
@@ -49,7 +49,7 @@ class GradeSettings:
     cwd: Path | None = None
     server_timeout: float = 60.0
     legacy: bool = False
-    record: bool = False
+    record: Path | None = None  # --record DIR: a recording per seed (DIR/seed<N> with several)
     connect_timeout: float = 30.0
     stall_timeout: float = 10.0
     locale: str = "en-US"
@@ -116,7 +116,7 @@ class _Scorer:
         self.unreadable_seconds = 0
         self.problems: dict[str, int] = {}
         self._inset: object = None
-        self._last_second = -1
+        self.last_second = -1
 
     def read(self, inset: object) -> None:
         """Read a new inset (the same object as the last one is not read again)."""
@@ -141,8 +141,8 @@ class _Scorer:
                 info["samples_collected"], n, home):
             self.first_met["challenge"] = round(t, 2)
         second = int(math.floor(t + 1e-9))
-        if second > self._last_second:
-            self._last_second = second
+        if second > self.last_second:
+            self.last_second = second
             self.sample(t, info, inset)
 
     def sample(self, t: float, info: dict[str, Any], inset: object) -> None:
@@ -177,10 +177,12 @@ class _Scorer:
                                                          info["y"] - self.start[1]), 2))
 
 
-def grade_run(world: Any, seed: int, settings: GradeSettings, out_dir: Path) -> dict[str, Any]:
+def grade_run(world: Any, seed: int, settings: GradeSettings, out_dir: Path,
+              record_dir: Path | None = None) -> dict[str, Any]:
     """Grade one seed: start the server (``settings.server``) or use the one on the port, drive
     ``settings.duration`` simulated s, stop the server; write ``grade.json``, ``card.png`` and
-    ``inset.png`` into ``out_dir`` and return the grade.
+    ``inset.png`` into ``out_dir`` and return the grade; ``record_dir``: a Udacity training-mode
+    recording of the run goes there.
 
     Raises ``server_process.ServerFailed`` when the server cannot be started and
     ConnectionError when nothing answers on the port.
@@ -211,14 +213,13 @@ def grade_run(world: Any, seed: int, settings: GradeSettings, out_dir: Path) -> 
         bar = _progress_bar(settings, seed)
 
         def on_frame(_telemetry: Any, info: dict[str, Any]) -> None:
-            before = scorer._last_second
+            before = scorer.last_second
             scorer.frame(info, client.map_inset)
-            if bar is not None and scorer._last_second > before:
-                bar.update(scorer._last_second - bar.n)
+            if bar is not None and scorer.last_second > before:
+                bar.update(scorer.last_second - bar.n)
                 bar.set_postfix_str(_progress_text(scorer), refresh=False)
 
-        report = client.run(settings.duration, on_frame=on_frame,
-                            record_dir=out_dir / "recording" if settings.record else None)
+        report = client.run(settings.duration, on_frame=on_frame, record_dir=record_dir)
         info = sim.info()
         scorer.sample(float(info["sim_time"]), info, client.map_inset)  # the final figures
     finally:
@@ -339,22 +340,17 @@ def _grade(world: Any, seed: int, settings: GradeSettings, report: dict[str, Any
 
 def summary_line(grade: dict[str, Any], where: Path | None = None) -> str:
     """The one-line summary of a grade (stdout)."""
-    m, v = grade["map"], grade["verdict"]
-    if v["passed"]:
-        head = f"PASS at {v['passed_at_s']:.0f} s"
-    elif v["passed"] is None:
-        head = "NOT GRADED"
-    else:
-        head = "FAIL"
+    from .card import pace_text, verdict_text
+
+    m = grade["map"]
+    head, challenge = verdict_text(grade)
     if m["readable"]:
         figures = (f"mapped {m['mapped_percent']:.1f} % at {m['fidelity_percent']:.1f} % fidelity, "
                    f"rocks {m['rocks_located']} located")
     else:
         figures = m["problem"]
     rocks = grade["rocks"]
-    challenge = (f"challenge met at {v['challenge_at_s']:.0f} s" if v["challenge"]
-                 else "challenge not met")
-    pace = grade["pace"] + (f" x{grade['speed']:g}" if grade["speed"] else "")
+    pace = pace_text(grade)
     parts = [f"seed {grade['seed']}: {head}", figures,
              f"{rocks['collected']} of {rocks['samples']} collected", challenge,
              f"{grade['simulated_s']:.0f} s {pace}, {grade['frames_answered']} of "
@@ -431,7 +427,7 @@ def main(args: Any) -> int:
         out_dir=args.grade, duration=args.duration, fps=args.fps, pace=args.pace,
         speed=1.0 if args.speed is None else args.speed, host=args.host, port=args.port,
         server=args.server, cwd=args.cwd, server_timeout=args.server_timeout, legacy=args.legacy,
-        record=args.record is not None, connect_timeout=args.connect_timeout,
+        record=args.record, connect_timeout=args.connect_timeout,
         stall_timeout=args.stall_timeout, locale=args.locale, separator=args.separator,
         progress=not args.no_progress, world_arg=str(args.world) if args.world else None)
     try:
@@ -442,9 +438,11 @@ def main(args: Any) -> int:
     grades = []
     code = 0
     for seed in seeds:
-        out = settings.out_dir if len(seeds) == 1 else settings.out_dir / f"seed{seed}"
+        several = len(seeds) > 1
+        out = settings.out_dir / f"seed{seed}" if several else settings.out_dir
+        record = settings.record / f"seed{seed}" if several and settings.record else settings.record
         try:
-            grade = grade_run(world, seed, settings, out)
+            grade = grade_run(world, seed, settings, out, record)
         except ServerFailed as exc:
             logger.error("seed %d: %s", seed, exc)
             _write_failure(out, seed, settings, str(exc))
