@@ -50,6 +50,8 @@ WHITE_EXCESS = 50
 #: Share of the readable pixels whose green must agree with the half-green ground truth, on the
 #: navigable cells and on the others, for the inset to be read as the starter's layout.
 MIN_TRUTH_AGREEMENT = 0.95
+#: A colour weaker than this share of the other (red vs blue) is the JPEG's bleeding, not drawn.
+EXCLUSIVE = 0.5
 #: Re-encoding passes that undo the JPEG's colour blur (see ``_refine``).
 REFINE_PASSES = 2
 
@@ -111,6 +113,11 @@ class InsetReading:
 
 def decode_inset_image(b64: str) -> np.ndarray:
     """The RGB uint8 image of a base64 JPEG/PNG inset; InsetUnreadable when there is none."""
+    return _decode(b64)[0]
+
+
+def _decode(b64: str) -> tuple[np.ndarray, bool]:
+    """(the RGB uint8 image of a base64 inset, whether it is a JPEG)."""
     if not isinstance(b64, str) or not b64.strip():
         raise InsetUnreadable("no map inset sent (inset_image1 is empty)")
     try:
@@ -120,7 +127,7 @@ def decode_inset_image(b64: str) -> np.ndarray:
     bgr = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
     if bgr is None:
         raise InsetUnreadable("inset_image1 is not an image JPEG or PNG can decode")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), raw[:2] == b"\xff\xd8"
 
 
 def read_map_inset(b64: str, truth: np.ndarray,
@@ -134,7 +141,7 @@ def read_map_inset(b64: str, truth: np.ndarray,
     layout of its own, an unflipped map, or one scored against another map).
     """
     truth = np.asarray(truth, dtype=bool)
-    rgb = decode_inset_image(b64)
+    rgb, lossy = _decode(b64)
     if rgb.shape[:2] != truth.shape:
         raise InsetUnreadable(
             f"the map inset is {rgb.shape[1]}x{rgb.shape[0]} px; the starter's is the world "
@@ -154,7 +161,7 @@ def read_map_inset(b64: str, truth: np.ndarray,
     agreement = _agreement(rgb[..., 1], image_truth, readable)
     if agreement < MIN_TRUTH_AGREEMENT:
         raise InsetUnreadable(_why_not_starter(rgb[..., 1], image_truth, readable, agreement))
-    blue = _refine(rgb, green, hidden)[..., 2]
+    blue = (_refine(rgb, green, hidden) if lossy else rgb.astype(np.float64))[..., 2]
     navigable = (blue > NAVIGABLE_BLUE)[::-1]
     faint = int(np.count_nonzero((blue > FAINT_BLUE) & (blue <= NAVIGABLE_BLUE) & readable))
     if hidden_world.any() and not hidden_world.all():
@@ -212,14 +219,15 @@ def _jpeg_round_trip(rgb: np.ndarray) -> np.ndarray:
 
 
 def _refine(rgb: np.ndarray, green: np.ndarray, hidden: np.ndarray) -> np.ndarray:
-    """The drawn image (float RGB) the JPEG most likely came from.
+    """The drawn image (float RGB) the JPEG most likely came from (a PNG is taken as it is).
 
     The JPEG keeps brightness per pixel but colour per 2 x 2 block, so a red cell beside a blue
     one comes out purple on both. What is known of the drawn image is put back and the result
     re-encoded: green is the ground truth's half green (outside the text and the markers), and
-    a cell is red or blue, not both (the starter hides obstacle evidence where navigable
-    evidence is as strong). What the re-encoded image still misses of the received one is added
-    back, ``REFINE_PASSES`` times.
+    a colour under ``EXCLUSIVE`` of the other one (red vs blue) is the JPEG's bleeding (the
+    starter draws a cell red, blue, or both when its obstacle evidence is the stronger: pink).
+    What the re-encoded image still misses of the received one is added back,
+    ``REFINE_PASSES`` times.
     """
     received = rgb.astype(np.float64)
     drawn = received.copy()
@@ -228,9 +236,11 @@ def _refine(rgb: np.ndarray, green: np.ndarray, hidden: np.ndarray) -> np.ndarra
     def project(image: np.ndarray) -> np.ndarray:
         image = np.clip(image, 0, 255)
         image[..., 1] = np.where(readable, green, image[..., 1])
-        red_wins = (image[..., 0] >= image[..., 2]) & readable
-        image[..., 2][red_wins] = 0
-        image[..., 0][~red_wins & readable] = 0
+        red, blue = image[..., 0], image[..., 2]
+        weak_blue = (blue < EXCLUSIVE * red) & readable
+        weak_red = (red < EXCLUSIVE * blue) & readable
+        blue[weak_blue] = 0
+        red[weak_red] = 0
         return image
 
     for _ in range(REFINE_PASSES):
