@@ -446,11 +446,7 @@ def main(args: Any) -> int:
         except ServerFailed as exc:
             logger.error("seed %d: %s", seed, exc)
             _write_failure(out, seed, settings, str(exc))
-            lines = str(exc).splitlines()
-            why = lines[0].removesuffix("; its stderr ends with:")
-            if len(lines) > 1:
-                why += ": " + lines[-1].strip()
-            print(f"seed {seed}: NOT GRADED | {why} | {out}", flush=True)
+            print(f"seed {seed}: NOT GRADED | {exc.summary} | {out}", flush=True)
             code = 2
             continue
         except ConnectionError as exc:

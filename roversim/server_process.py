@@ -29,7 +29,14 @@ TAIL_LINES = 12
 
 
 class ServerFailed(RuntimeError):
-    """The server could not be started, exited before it listened, or never listened."""
+    """The server could not be started, exited before it listened, or never listened.
+
+    ``str()`` is the whole message (with the server's stderr tail); ``summary`` one line of it
+    (what happened, and the exception of its last traceback when there is one)."""
+
+    def __init__(self, message: str, summary: str | None = None) -> None:
+        super().__init__(message)
+        self.summary = summary or message.splitlines()[0]
 
 
 def port_is_open(host: str, port: int, timeout: float = 0.2) -> bool:
@@ -143,8 +150,7 @@ class ServerProcess:
         while True:
             code = self.process.poll()
             if code is not None:
-                raise ServerFailed(self.describe_exit(f"exited with code {code} before it listened "
-                                                      f"on port {self.port}"))
+                raise self.failure(f"exited with code {code} before it listened on port {self.port}")
             if port_is_open(self.host, self.port):
                 self.ready_after = time.monotonic() - self.started_at
                 logger.info("server listening on %s:%d after %.1f s", self.host, self.port,
@@ -152,9 +158,9 @@ class ServerProcess:
                 return
             if time.monotonic() > deadline:
                 self.stop()
-                raise ServerFailed(self.describe_exit(
+                raise self.failure(
                     f"did not listen on port {self.port} within {timeout:g} s (stopped); "
-                    "does it listen on another port? (the starter's drive_rover.py listens on 4567)"))
+                    "does it listen on another port? (the starter's drive_rover.py listens on 4567)")
             time.sleep(0.1)
 
     @property
@@ -188,15 +194,20 @@ class ServerProcess:
         return proc.poll()
 
     # ------------------------------------------------------------------ what it said
-    def describe_exit(self, what: str) -> str:
-        """``"the server <what>"`` plus the tail of its stderr, for an error message."""
+    def failure(self, what: str) -> ServerFailed:
+        """ServerFailed: ``"the server <what>"`` plus the tail of its stderr; its summary adds
+        the exception of the last traceback on its stderr, if any."""
         lines = tail(self.stderr_path)
         text = f"the server {what!s}"
+        summary = text
+        _, trace = last_traceback(self.stderr_path)
+        if trace:
+            summary += f": {trace[-1].strip()}"
         if lines:
             text += "; its stderr ends with:\n    " + "\n    ".join(lines)
         else:
             text += " (nothing on its stderr)"
-        return text
+        return ServerFailed(text, summary)
 
     def facts(self) -> dict:
         """JSON-ready: command, folder, pid, exit code, the stderr tail and the last traceback."""
