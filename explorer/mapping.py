@@ -137,7 +137,10 @@ class EvidenceGrid:
 
     ``max_range``: m, pixels farther from the rover do not vote. ``max_tilt``: deg, the attitude
     gate. ``nav_ratio``: share of the navigable votes among (navigable + obstacle) votes that makes
-    a cell navigable. ``min_pixels``: votes needed before a cell is decided either way.
+    a cell navigable for planning; ``map_ratio`` (lower): the share that makes it navigable on
+    the world map reported and scored (the sand at a wall foot is often half in the wall's
+    shade; planning keeps the stricter rule, so paths keep their clearance). ``min_pixels``:
+    votes needed before a cell is decided either way.
     ``rock_range``: m, rock pixels farther than this are not used. ``seen_near`` / ``seen_close``
     count the pixels from within ``near_range`` / ``close_range`` m (what is known closely
     enough to stop exploring it / to have looked for samples there).
@@ -145,6 +148,7 @@ class EvidenceGrid:
 
     def __init__(self, size: int = WORLD_SIZE, max_range: float = 10.0, max_tilt: float = 2.0,
                  nav_ratio: float = 0.4, min_pixels: float = 20.0, rock_range: float = 7.0,
+                 map_ratio: float = 0.25,
                  rock_max_tilt: float = 2.0, rock_min_pixels: int = 3,
                  tilt_range: float = 6.0, obstacle_range: float = 4.0,
                  near_range: float = 5.0, close_range: float = 4.0, projection=None) -> None:
@@ -152,6 +156,7 @@ class EvidenceGrid:
         self.max_range = max_range
         self.max_tilt = max_tilt
         self.nav_ratio = nav_ratio
+        self.map_ratio = min(map_ratio, nav_ratio)
         self.min_pixels = min_pixels
         self.rock_range = rock_range
         self.rock_max_tilt = rock_max_tilt
@@ -262,11 +267,12 @@ class EvidenceGrid:
         """Write the decisions into the starter's world map, in place.
 
         ``worldmap`` is (size, size, 3) float32 ``[y, x, (obstacle, rock, navigable)]``: 255 on
-        decided obstacle / rock / navigable cells, 0 elsewhere (scored by
+        obstacle / rock / navigable cells (navigable by ``map_ratio``), 0 elsewhere (scored by
         ``supporting_functions.map_statistics``, drawn by ``map_view``).
         """
-        worldmap[:, :, 0] = self.obstacle * np.float32(255)
-        worldmap[:, :, 2] = self.navigable * np.float32(255)
+        mapped = (self.nav >= self.min_pixels) & (self.nav >= self.map_ratio * (self.nav + self.obs))
+        worldmap[:, :, 0] = ((self.obs >= self.min_pixels) & ~mapped) * np.float32(255)
+        worldmap[:, :, 2] = mapped * np.float32(255)
         worldmap[:, :, 1] = 0
         for rock in self.rocks.rocks:
             if rock.sightings >= 2 and rock.state != "abandoned":

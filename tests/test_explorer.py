@@ -92,6 +92,23 @@ def test_evidence_grid_votes_and_decides_by_balance():
     assert grid.nav[100, 103] == pytest.approx(3 * grid.obs[100, 103] / 2, rel=1e-3)
 
 
+def test_the_reported_map_takes_wall_foot_sand_that_planning_keeps_clear_of():
+    """A cell with 1 navigable view in 3 (sand half in a wall's shade): navigable on the world
+    map reported and scored (map_ratio 0.25), not for planning (nav_ratio 0.4)."""
+    grid = _grid()
+    grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *_masks("nav"))
+    for _ in range(2):
+        grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *_masks("obs"))
+    assert not grid.navigable[100, 103] and grid.obstacle[100, 103]
+    worldmap = np.zeros((WORLD_SIZE, WORLD_SIZE, 3), np.float32)
+    grid.write_worldmap(worldmap)
+    assert worldmap[100, 103, 2] == 255 and worldmap[100, 103, 0] == 0
+    for _ in range(2):  # 1 in 5: an obstacle on both
+        grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *_masks("obs"))
+    grid.write_worldmap(worldmap)
+    assert worldmap[100, 103, 2] == 0 and worldmap[100, 103, 0] == 255
+
+
 def test_evidence_grid_rejects_tilted_frames():
     grid = _grid(max_tilt=1.0)
     nav, obs, rock = _masks("nav")
