@@ -19,7 +19,7 @@ from moving frames) is a new, identical frame (a rover standing still), see :cla
 Frames it never saw (a simulator on the wall clock, as Unity, sends the newest frame when an
 answer arrives, so a slow answer skips frames) are counted from the motion: a rover at speed
 ``v`` that moved ``d`` since the last frame it saw was away ``d * fps / v`` frames; standing or
-turning in place, the median of that count over the recent moving frames stands in for it.
+turning in place, the mean of that count over the recent moving frames stands in for it.
 
 Ground truth is never used for a decision and neither are the telemetry's ``samples_x/_y``:
 rocks come from the camera's rock mask; ``sample_count`` (samples remaining) tells how many are
@@ -51,34 +51,53 @@ log = logging.getLogger(__name__)
 class FrameClock:
     """Simulated ticks from telemetries that may repeat a frame 1..N times.
 
-    ``update(is_new, frames)`` per telemetry returns True when a tick begins; a new frame
-    advances the clock by ``frames`` ticks (1, or more when frames were skipped). ``chains`` is
-    the initial guess of telemetries per frame; it is re-estimated as the median number of
-    telemetries per distinct frame over the last ``history`` distinct frames.
+    ``update(is_new, frames)`` per telemetry returns True when a tick begins. A new frame
+    advances the clock by ``frames`` (1, or more when frames were skipped; a fraction is carried
+    over, and a new frame always advances it by at least 1). A repeat within a frame's usual run
+    of telemetries does not advance it; past that (a rover standing still: its frames are
+    identical) every ``per_frame`` telemetries are ``frames`` more frames. ``chains`` is the initial guess of
+    telemetries per frame; it is re-estimated from the last ``history`` distinct frames:
+    ``chains`` their median, ``per_frame`` the mean of those not over twice the median (a rover
+    standing still makes one long run). In lock-step both are the chains (3).
     """
 
     def __init__(self, chains: int = 3, history: int = 31) -> None:
         self.chains = max(1, int(chains))
+        self.per_frame = float(self.chains)
         self.tick = -1
-        self._since = 0  # telemetries since the last tick
+        self._phase = 0.0  # frames counted by the repeats since the last new frame
+        self._carry = 0.0  # fraction of a frame carried over from new frames
         self._run = 0  # telemetries of the current distinct frame
         self._runs: collections.deque = collections.deque(maxlen=history)
 
-    def update(self, is_new: bool, frames: int = 1) -> bool:
+    def update(self, is_new: bool, frames: float = 1.0) -> bool:
         if is_new or self.tick < 0:
             if self._run:
                 self._runs.append(self._run)
                 runs = sorted(self._runs)
                 self.chains = max(1, runs[len(runs) // 2])
+                usual = [r for r in runs if r <= 2 * self.chains]
+                self.per_frame = sum(usual) / len(usual)
             self._run = 1
-            self._since = 0
-            self.tick += max(1, int(frames)) if self.tick >= 0 else 1
+            # a run longer than usual is a rover standing still: its first telemetry past the
+            # usual run begins the next (identical) frame
+            self._phase = 1.0 - frames / self.per_frame
+            if self.tick < 0:
+                self.tick = 0
+                return True
+            self._carry += frames
+            n = max(1, int(self._carry + 1e-9))
+            self._carry = max(0.0, self._carry - n)
+            self.tick += n
             return True
         self._run += 1
-        self._since += 1
-        if self._since >= self.chains:
-            self._since = 0
-            self.tick += max(1, int(frames))
+        if self._run <= math.ceil(self.per_frame - 1e-9):
+            return False  # a repeat within the usual run: the frame already counted
+        self._phase += frames / self.per_frame
+        if self._phase >= 1.0 - 1e-9:
+            n = int(self._phase + 1e-9)
+            self._phase -= n
+            self.tick += n
             return True
         return False
 
@@ -279,9 +298,9 @@ class ExplorerAutopilot(RoverAutopilot):
     SKIP_MIN_RATIO = 1.6
     SKIP_MAX = 15
 
-    def _frames_since(self, pose: tuple[float, float, float], new_frame: bool) -> int:
+    def _frames_since(self, pose: tuple[float, float, float], new_frame: bool) -> float:
         """Frames since the last one seen: from the motion when moving (1 unless the rover,
-        at a steady speed, covered clearly more than a frame's distance), else the median of
+        at a steady speed, covered clearly more than a frame's distance), else the mean of
         the recent moving counts."""
         prev = self._prev_pose
         v = abs(float(self.rover.vel or 0.0))
@@ -292,8 +311,7 @@ class ExplorerAutopilot(RoverAutopilot):
             return frames
         if not self._skips:
             return 1
-        recent = sorted(self._skips)
-        return recent[len(recent) // 2]
+        return sum(self._skips) / len(self._skips)
 
     def _emit(self, cmd: Command, pickup: bool) -> None:
         rover = self.rover

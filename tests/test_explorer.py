@@ -396,6 +396,21 @@ def test_frame_clock_counts_frames_not_telemetries():
     assert one.tick == 39 and one.chains == 1
 
 
+def test_frame_clock_with_fewer_telemetries_per_frame_than_chains():
+    """On Unity's clock a frame gets 1 or 2 telemetries, not 3: standing still, 60 telemetries
+    at 1.5 per frame are 40 frames (the old rule, a tick per `chains` repeats, counted 60)."""
+    clock = FrameClock(chains=3)
+    for i in range(40):  # moving frames, alternately 1 and 2 telemetries
+        clock.update(True)
+        if i % 2:
+            clock.update(False)
+    assert clock.tick in (39, 40) and clock.per_frame == pytest.approx(1.5, abs=0.05)  # 40: learning
+    t0 = clock.tick
+    for _ in range(60):
+        clock.update(False)
+    assert 37 <= clock.tick - t0 <= 41
+
+
 def test_pickup_only_when_near_and_stopped_and_not_picking_up():
     pilot = _pilot()
     pilot.rover.near_sample, pilot.rover.vel = True, 1.0
