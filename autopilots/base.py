@@ -18,6 +18,10 @@ connection), the missions and the sweeps (``mission``) use only this protocol (`
   ``work_*`` of autopilots that report them.
 * ``completed`` (property): True once the autopilot considers its mission done (the mission then
   ends); ``view_overlay()`` (optional): extra drawing for the live view.
+* ``insets`` (optional attribute, default True): whether ``data`` answers carry the two inset
+  images. A mission whose answers nobody shows (in process, without live view, video or
+  recording) sets it False through ``skip_insets``; the answers then carry empty insets and
+  nothing else may change: the same commands, map and figures.
 * ``name``, ``frames`` (telemetries answered) and ``bad_frames``: for the logs.
 
 ``RoverAutopilot`` implements all of it on the Udacity starter's ``RoverState``: a subclass only
@@ -80,6 +84,8 @@ class Autopilot:
     name: str = "rover"
     frames: int = 0
     bad_frames: int = 0
+    #: Whether ``data`` answers carry the insets (see the module docstring, ``skip_insets``).
+    insets: bool = True
 
     @classmethod
     def create(cls, ground_truth: np.ndarray, name: str = "rover", **options: Any) -> "Autopilot":
@@ -105,6 +111,16 @@ class Autopilot:
         return {}
 
 
+def skip_insets(autopilot: Any) -> bool:
+    """Tell ``autopilot`` that nobody looks at its insets (no Unity, live view, video or
+    recording): it may answer with empty ones. Returns whether it takes the hint (an autopilot
+    without the ``insets`` attribute keeps drawing them)."""
+    if not hasattr(autopilot, "insets"):
+        return False
+    autopilot.insets = False
+    return True
+
+
 # --------------------------------------------------------------------------- #
 # Autopilots on the starter's rover state
 # --------------------------------------------------------------------------- #
@@ -126,7 +142,8 @@ class RoverAutopilot(Autopilot):
     camera frame once (``perception.segment``; the frame's repeated telemetries reuse it),
     calls ``drive``, sends ``pickup`` when ``rover.send_pickup`` is set and a sample is near
     (the starter's rule), and scores the map and draws the two insets
-    (``create_output_images``). A subclass implements ``drive``.
+    (``create_output_images``; with ``insets`` False it only scores). A subclass implements
+    ``drive``.
     """
 
     rover: RoverState
@@ -195,10 +212,14 @@ class RoverAutopilot(Autopilot):
                 log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
                 return "pickup", {}
             self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
-            if last.vision_b64 is None:  # the vision image depends on the segmentation alone
-                last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
-            inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last.vision_b64,
-                                                  map_jpeg=self.map_jpeg)
+            if self.insets:
+                if last.vision_b64 is None:  # the vision image depends on the segmentation alone
+                    last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
+                inset1, inset2 = create_output_images(Rover, self.stats, vision_b64=last.vision_b64,
+                                                      map_jpeg=self.map_jpeg)
+            else:  # nobody sees them: no map view, no JPEGs (create_output_images' side effect only)
+                inset1 = inset2 = ""
+                Rover.samples_located = self.stats.located
             self.telemetry = telemetry
             return "data", data_payload(Rover.throttle, Rover.brake, Rover.steer, inset1, inset2)
         except Exception:  # a bug must not stall the simulator

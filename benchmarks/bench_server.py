@@ -102,26 +102,29 @@ def summary(values: list[float]) -> dict:
 
 
 @contextlib.contextmanager
-def stage_clock(spent: dict[str, float]):
-    """Wrap the ``STAGES`` functions so that each call adds its time (ms) to ``spent``."""
+def stage_clock(spent: dict[str, float], stages: dict | None = None, timer=None):
+    """Wrap the ``stages`` functions (default ``STAGES``: stage -> [(module or class, name)])
+    so that each call adds its time (ms, on ``timer``, default ``clock``) to ``spent[stage]``;
+    a stage's time excludes the stages nested in it."""
     originals = []
     active: list[str] = []  # stages currently running: nested time is counted once
 
     def wrap(stage, func):
         def timed(*args, **kwargs):
-            t0 = clock()
+            now = timer or clock
+            t0 = now()
             active.append(stage)
             try:
                 return func(*args, **kwargs)
             finally:
                 active.pop()
-                dt = (clock() - t0) * 1e3
+                dt = (now() - t0) * 1e3
                 spent[stage] += dt
                 if active:  # e.g. decode_image inside parse_telemetry
                     spent[active[-1]] -= dt
         return timed
 
-    for stage, funcs in STAGES.items():
+    for stage, funcs in (STAGES if stages is None else stages).items():
         for module, name in funcs:
             func = getattr(module, name, None)
             if func is None:  # not in this version of the code

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from autopilots import skip_insets
 from autopilots.registry import create_autopilot
 from roversim.simulator import RoverSim, build_world, ground_truth_of
 from roversim.wire import decode_packet, encode_event, parse_command
@@ -113,16 +114,20 @@ def mission(autopilot: str = "explorer", seed: int = 0, duration: float = 900.0,
             world: Path | None = None, spawn_points: Path | None = None,
             generate: int | None = None, chains: int = CHAINS, fps: float = 30.0,
             n_samples: int | None = None, time_budget: float | None = None,
-            start: tuple[float, float] | None = None, wire_like: bool = False) -> dict:
+            start: tuple[float, float] | None = None, wire_like: bool = False,
+            insets: bool = False) -> dict:
     """Build the world (``roversim.simulator.build_world``) and the autopilot (a name or
     ``module:Class``, with the options it takes: ``fps``, ``time_budget``), run one mission in
     process, return its report (``run_inprocess``'s keys plus ``seed``, ``world``,
-    ``autopilot``)."""
+    ``autopilot``). The answers' insets are drawn only with ``insets`` (nobody sees them here:
+    ``autopilots.skip_insets``)."""
     w = build_world(world, spawn_points, seed, generate, start)
     kwargs = {} if n_samples is None else {"n_samples": n_samples}
     sim = RoverSim(w, fps=fps, **kwargs)
     sim.reset(seed=seed)
     pilot = create_autopilot(autopilot, ground_truth_of(w), fps=fps, time_budget=time_budget)
+    if not insets:
+        skip_insets(pilot)
     report = run_inprocess(pilot, sim, duration, chains=chains, fps=fps, wire_like=wire_like)
     report.update({"seed": seed, "world": w.name, "autopilot": autopilot})
     sim.close()

@@ -35,6 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from autopilots import skip_insets
 from autopilots.registry import autopilot_class, autopilot_options, create_autopilot
 from roversim.simulator import build_world, ground_truth_of
 from server import RoverServer, save_snapshot, start_up
@@ -242,6 +243,8 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
     start = (sim.dynamics.x, sim.dynamics.y)
     autopilot = create_autopilot(args.autopilot, world_ground_truth(args.world, args.generate, world),
                                  fps=args.fps, time_budget=args.time_budget)
+    if not (args.video or args.record or args.draw_insets):
+        skip_insets(autopilot)  # no Unity, no live view: nobody sees the insets
     video = VideoHook(args.video, args.fps) if args.video else None
     writer = None
     if args.record is not None:
@@ -570,6 +573,11 @@ def build_parser() -> argparse.ArgumentParser:
                           "telemetry strings, 3 chains and answers as over the wire, so the same "
                           "figures, faster (the wire mission, the default, is the one that "
                           "proves Unity compatibility)")
+    sim.add_argument("--draw-insets", action="store_true",
+                     help="with --in-process: draw and encode the map and vision insets of every "
+                          "answer although nobody sees them (by default an in-process mission "
+                          "without --video or --record sends empty insets: the same commands and "
+                          "figures, faster); for checking exactly that")
     sim.add_argument("--record", type=Path, default=None, metavar="DIR",
                      help="record the run as a Udacity-format recording (robot_log.csv + IMG/)")
     sim.add_argument("--report", type=Path, default=None, metavar="JSON",

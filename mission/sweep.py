@@ -24,9 +24,7 @@ tables' figures; ``results.csv`` beside it has one row per run.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
-import io
 import json
 import logging
 import math
@@ -34,15 +32,15 @@ import multiprocessing
 import os
 import statistics
 import sys
-import tempfile
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 from autopilots.registry import AUTOPILOT_HELP, DEFAULT_AUTOPILOT, autopilot_class
+from mission.task import init_worker, run_one
 from roversim.client import add_pace_options
 
 log = logging.getLogger("mission.sweep")
@@ -54,7 +52,7 @@ TRANSPORTS = ("wire", "in-process")
 #: the same mission (and between the transports).
 MACHINE_KEYS = ("wall_time", "speedup", "sim_timing_ms_per_frame", "cpu_ms_per_frame", "snapshot",
                 "in_process", "work_ms_median", "work_ms_p99", "work_cpu_ms_median",
-                "work_cpu_ms_p99", "transport", "run_wall_time",
+                "work_cpu_ms_p99", "transport", "run_wall_time", "host", "project",
                 # answers and latencies: measured on the wire only (and at real time they
                 # measure the machine); the lock-step frames are answered either way
                 "telemetries_per_frame", "frames_unanswered", "answer_latency_ms_p50",
@@ -129,7 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Missions over worlds and seeds, several at a time, with one progress bar, "
                     "a table of runs, mean/worst per world, results.json and results.csv.",
         epilog="Worlds: any mix of --worlds, --world and --generate (default: --worlds default "
-               "udacity). Each run is 'python rover_drive.py --sim' in a fresh process.")
+               "udacity). Each run is 'python rover_drive.py --sim' in a fresh process "
+               "(--backend local) or a Ray task (--backend ray).")
     p.add_argument("--autopilot", default=DEFAULT_AUTOPILOT, metavar="NAME|module:Class",
                    help=AUTOPILOT_HELP)
     p.add_argument("--worlds", nargs="+", default=None, choices=["default", "udacity"],
@@ -170,7 +169,26 @@ def build_parser() -> argparse.ArgumentParser:
     # depend on the machine and on --jobs
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="missions at the same time, each in its own processes (default: the "
-                        "number of cores, %(default)s); the figures do not depend on it")
+                        "number of cores, %(default)s); with --backend ray, the CPUs of the "
+                        "local Ray it starts (a cluster joined with --address has its own); the "
+                        "figures do not depend on it")
+    p.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="where the missions run: local (default), a fresh process per mission "
+                        "on this machine; ray, one Ray task per mission (num_cpus=1), on a "
+                        "local Ray started for the sweep or on the cluster --address names "
+                        "(pip install -r requirements-ray.txt; README, 'Sweeps on a cluster')")
+    p.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                   help="with --backend ray: join a running Ray cluster ('auto': the one 'ray "
+                        "start --head' runs on this machine; HOST:PORT: its head) instead of "
+                        "starting a local Ray")
+    p.add_argument("--ship-project", action=argparse.BooleanOptionalAction, default=None,
+                   help="with --backend ray: send the project to the workers as the job's "
+                        "working_dir (default: with --address only; a local Ray's workers run "
+                        "this checkout in place)")
+    p.add_argument("--draw-insets", action="store_true",
+                   help="in process: draw and encode every answer's insets although nobody sees "
+                        "them (by default the in-process missions skip them: the same figures, "
+                        "faster); for checking exactly that")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar (the line per finished run is still printed)")
     p.add_argument("--out", type=Path, default=None, metavar="results.json",
@@ -254,67 +272,87 @@ def plan_runs(args: argparse.Namespace, worlds: list[WorldSpec]) -> list[Run]:
                 argv += pace_argv(args)
                 if transport == "in-process":
                     argv.append("--in-process")
+                if args.draw_insets:
+                    argv.append("--draw-insets")
                 runs.append(Run(len(runs), world, seed, transport, argv))
     return runs
 
 
 # --------------------------------------------------------------------------- #
-# One run, in a worker process
+# The backends: where the missions run
 # --------------------------------------------------------------------------- #
-_progress_queue: Any = None  # in a worker: where its mission's progress goes
+class LocalBackend:
+    """``--backend local``: each mission in a fresh process of this machine, ``jobs`` at a time
+    (``with LocalBackend(jobs) as backend``)."""
+
+    name = "local"
+
+    def __init__(self, jobs: int) -> None:
+        self.jobs = jobs
+        self.cpus = jobs
+        self._ctx = multiprocessing.get_context("spawn")  # a clean interpreter per mission
+        self.queue: Any = None
+
+    def __enter__(self) -> "LocalBackend":
+        self.queue = self._ctx.Queue()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.queue.close()
+
+    def results(self, runs: Sequence[Run]) -> Iterator[tuple[Run, dict | BaseException]]:
+        """Submit every run; yield ``(run, report or exception)`` as each finishes."""
+        with ProcessPoolExecutor(max_workers=self.jobs, mp_context=self._ctx,
+                                 initializer=init_worker, initargs=(self.queue,),
+                                 max_tasks_per_child=1) as pool:
+            futures: dict[Future, Run] = {pool.submit(run_one, r.index, r.argv): r for r in runs}
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    exc = fut.exception()
+                    yield futures[fut], fut.result() if exc is None else exc
 
 
-def _init_worker(queue: Any) -> None:
-    global _progress_queue
-    _progress_queue = queue
+def open_backend(args: argparse.Namespace, jobs: int) -> Any:
+    """The backend ``--backend`` names (not yet entered); SystemExit(2) when Ray is missing."""
+    if args.backend == "local":
+        return LocalBackend(jobs)
+    try:
+        from mission.ray_backend import RayBackend
+    except ImportError as exc:
+        log.error("--backend ray needs Ray (%s): pip install -r requirements-ray.txt", exc)
+        raise SystemExit(2) from exc
+    return RayBackend(jobs, address=args.address, ship_project=args.ship_project,
+                      verbose=args.verbose)
 
 
-def run_one(index: int, argv: list[str]) -> dict:
-    """One mission, as ``python rover_drive.py --sim`` runs it (``argv``); returns its report.
-
-    Runs in a worker process: progress goes to the sweep's queue as ``(index, sim_time)``; the
-    mission's own output is discarded (kept for the error message of a failed run)."""
-    if str(REPO) not in sys.path:
-        sys.path.insert(0, str(REPO))
-    from mission import run as mission_run
-
-    queue = _progress_queue
-    if queue is not None:
-        mission_run.progress_listeners.append(
-            lambda p: queue.put((index, float(p["sim_time"]))) if "sim_time" in p else None)
-    sink = io.StringIO()
-    started = time.monotonic()
-    with tempfile.TemporaryDirectory() as tmp, \
-            contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
-        args = mission_run.build_parser().parse_args([*argv, "--snapshots", tmp])
-        problem = mission_run.start_up(False)
-        if problem is not None:
-            raise RuntimeError(f"cannot start the server (exit code {problem})")
-        mission_run.quiet_autopilot_logs()
-        logging.getLogger().setLevel(logging.WARNING)
-        try:
-            report = (mission_run.run_mission_inprocess(args) if args.in_process
-                      else mission_run.run_mission(args))
-        except Exception as exc:
-            raise RuntimeError(f"{type(exc).__name__}: {exc}\n{sink.getvalue()[-2000:]}") from exc
-    report["run_wall_time"] = round(time.monotonic() - started, 2)
-    return report
+def failure_report(exc: BaseException, pace: str, speed: float | None) -> dict:
+    """The report of a run that failed: its error's first line and its detail."""
+    text = str(exc).strip()
+    return {"error": text.splitlines()[0] if text else type(exc).__name__,
+            "error_detail": text[-2000:], "pace": pace, "speed": speed}
 
 
 # --------------------------------------------------------------------------- #
 # The sweep
 # --------------------------------------------------------------------------- #
 def sweep(runs: list[Run], duration: float, jobs: int, progress: bool = True,
-          pace: str = "lockstep", speed: float | None = None) -> tuple[list[dict], float]:
-    """Run ``runs``, ``jobs`` at a time, each in a fresh process; returns their reports (in the
-    order of ``runs``; a failed run's report has ``error``) and the wall-clock seconds.
-    ``pace``/``speed`` are recorded in a failed run's report (a finished one has its own)."""
+          pace: str = "lockstep", speed: float | None = None,
+          backend: Any = None) -> tuple[list[dict], float]:
+    """Run ``runs`` on ``backend`` (an entered ``LocalBackend`` or ``RayBackend``; default: a
+    ``LocalBackend(jobs)``); returns their reports (in the order of ``runs``; a failed run's
+    report has ``error``) and the wall-clock seconds. ``pace``/``speed`` are recorded in a
+    failed run's report (a finished one has its own)."""
+    if backend is None:
+        with LocalBackend(jobs) as local:
+            return sweep(runs, duration, jobs, progress, pace, speed, local)
     from tqdm import tqdm
 
-    ctx = multiprocessing.get_context("spawn")  # a clean interpreter per mission
-    queue = ctx.Queue()
+    queue = backend.queue
     done_sim = [0.0] * len(runs)
-    bar = tqdm(total=len(runs) * duration, unit="sim s", desc=f"sweep ({jobs} jobs)",
+    where = f"{jobs} jobs" if backend.name == "local" else f"ray, {backend.cpus} CPUs"
+    bar = tqdm(total=len(runs) * duration, unit="sim s", desc=f"sweep ({where})",
                disable=not progress, file=sys.stderr,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}")
     stop = threading.Event()
@@ -335,29 +373,17 @@ def sweep(runs: list[Run], duration: float, jobs: int, progress: bool = True,
     started = time.monotonic()
     finished_count = 0
     try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(queue,), max_tasks_per_child=1) as pool:
-            futures: dict[Future, Run] = {pool.submit(run_one, r.index, r.argv): r for r in runs}
-            pending = set(futures)
-            while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    run = futures[fut]
-                    try:
-                        report = fut.result()
-                    except Exception as exc:  # the sweep goes on; the run is reported failed
-                        report = {"error": str(exc).strip().splitlines()[0] if str(exc).strip()
-                                  else type(exc).__name__, "error_detail": str(exc)[-2000:],
-                                  "pace": pace, "speed": speed}
-                    report.update({"world": run.world.label, "seed": run.seed,
-                                   "transport": run.transport})
-                    reports[run.index] = report
-                    done_sim[run.index] = duration
-                    finished_count += 1
-                    bar.n = sum(done_sim)
-                    bar.set_postfix_str(f"{finished_count}/{len(runs)} runs", refresh=True)
-                    tqdm.write(run_line(report), file=sys.stdout)
-                    sys.stdout.flush()
+        for run, result in backend.results(runs):
+            # the sweep goes on after a failed run; the run is reported failed
+            report = result if isinstance(result, dict) else failure_report(result, pace, speed)
+            report.update({"world": run.world.label, "seed": run.seed, "transport": run.transport})
+            reports[run.index] = report
+            done_sim[run.index] = duration
+            finished_count += 1
+            bar.n = sum(done_sim)
+            bar.set_postfix_str(f"{finished_count}/{len(runs)} runs", refresh=True)
+            tqdm.write(run_line(report), file=sys.stdout)
+            sys.stdout.flush()
     finally:
         wall = time.monotonic() - started
         stop.set()
@@ -560,6 +586,8 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(name)s: %(message)s")
     if args.jobs < 1:
         parser.error("--jobs must be at least 1")
+    if args.backend != "ray" and (args.address is not None or args.ship_project is not None):
+        parser.error("--address and --ship-project are options of --backend ray")
     if args.duration <= 0 or args.fps <= 0:
         parser.error("--duration and --fps must be positive")
     if args.pace == "realtime" and args.transport in ("in-process", "both"):
@@ -581,22 +609,30 @@ def main(argv: list[str] | None = None) -> int:
     worlds = world_specs(args, parser)
     runs = plan_runs(args, worlds)
     jobs = min(args.jobs, len(runs))
-    log.info("%d runs, %d at a time", len(runs), jobs)
     speed = (1.0 if args.speed is None else args.speed) if args.pace == "realtime" else None
-    reports, wall = sweep(runs, args.duration, jobs, progress=not args.no_progress,
-                          pace=args.pace, speed=speed)
+    started = time.monotonic()
+    with open_backend(args, jobs) as backend:
+        startup = time.monotonic() - started
+        log.info("%d runs on the %s backend, %d CPUs (started in %.1f s)", len(runs),
+                 backend.name, backend.cpus, startup)
+        reports, wall = sweep(runs, args.duration, jobs, progress=not args.no_progress,
+                              pace=args.pace, speed=speed, backend=backend)
+    total = time.monotonic() - started
     summary = summarise(reports)
     sim_seconds = sum(float(r.get("sim_time", 0.0)) for r in reports)
-    timing = {"runs": len(runs), "jobs": jobs, "wall_time": round(wall, 2),
-              "sim_seconds": round(sim_seconds, 2),
+    timing = {"runs": len(runs), "jobs": jobs, "backend": backend.name, "cpus": backend.cpus,
+              "wall_time": round(wall, 2), "backend_start": round(startup, 2),
+              "total_wall_time": round(total, 2), "sim_seconds": round(sim_seconds, 2),
               "throughput": round(sim_seconds / wall, 2) if wall > 0 else 0.0}
     print()
     print(runs_table(reports))
     print()
     print(summary_table(summary))
     print()
-    print(f"sweep: {len(runs)} missions ({args.autopilot}), {jobs} at a time, {wall:.1f} s "
-          f"wall-clock, {timing['throughput']:.2f} simulated s per wall-clock s")
+    at_once = f"{jobs} at a time" if backend.name == "local" else f"on {backend.cpus} Ray CPUs"
+    print(f"sweep: {len(runs)} missions ({args.autopilot}), {at_once}, {wall:.1f} s wall-clock "
+          f"({total:.1f} s with the {backend.name} backend's start and stop), "
+          f"{timing['throughput']:.2f} simulated s per wall-clock s")
     identical = compare_transports(reports)
     if identical is not None:
         walls = {t: sum(float(r.get("run_wall_time", 0.0)) for r in reports if r["transport"] == t)
