@@ -211,7 +211,7 @@ class RoverAutopilot(Autopilot):
                 self.telemetry = telemetry
                 log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
                 return "pickup", {}
-            self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
+            self.stats = self.score_map()
             if self.insets:
                 if last.vision_b64 is None:  # the vision image depends on the segmentation alone
                     last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
@@ -246,6 +246,12 @@ class RoverAutopilot(Autopilot):
         ``perception.segment`` of the camera image (warped, navigable, obstacles, rocks).
         """
         raise NotImplementedError(f"{type(self).__name__} must implement drive()")
+
+    def score_map(self) -> MapStats:
+        """The scores of ``rover.worldmap`` right after this telemetry's ``drive``
+        (``map_statistics``); a subclass that knows them unchanged may return ``self.stats``."""
+        Rover = self.rover
+        return map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
 
     def _log_rate(self) -> None:
         elapsed = time.monotonic() - self._fps_t0

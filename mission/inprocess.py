@@ -51,21 +51,27 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
     wall0 = time.perf_counter()
     sent = 0
     completed = False
+    answer, command = None, None  # the last answer's text, and the command Unity makes of it
     while sim.time < duration - 1e-9:
         if on_frame is not None:
             on_frame(tel)
         for _ in range(chains - 1 if wire_like and sim.frame == 0 else chains):
             event, payload = autopilot.step(tel, now=sim.frame / fps)
             sent += 1
-            # What Unity receives: the event as JSON text, parsed by its own JSON reader.
-            packet = decode_packet(encode_event(event, payload))
-            sim.apply(parse_command(packet.name, packet.data, sim.locale))
+            # What Unity receives: the event as JSON text, parsed by its own JSON reader (the
+            # same text, as a frame's chains often answer, gives the same command).
+            text = encode_event(event, payload)
+            if text != answer:
+                packet = decode_packet(text)
+                answer, command = text, parse_command(packet.name, packet.data, sim.locale)
+            sim.apply(command)
             if on_answer is not None:
                 on_answer(autopilot)
         if stop_when_completed and getattr(autopilot, "completed", False):
             completed = True
             break
-        tel, _ = sim.step()
+        sim.advance()  # sim.step() without its info(), which nobody reads here
+        tel = sim.telemetry()
     if wire_like and not completed:
         if on_frame is not None:
             on_frame(tel)

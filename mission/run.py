@@ -495,6 +495,8 @@ def mission_report(args: argparse.Namespace, autopilot: Any, sim_report: dict, p
         # frame: unlike the wall time, hardly affected by other load on the machine
         "cpu_ms_per_frame": cpu_ms_per_frame,
         "in_process": in_process,
+        # whether the answers carried the insets (an in-process mission nobody watches skips them)
+        "insets": bool(getattr(autopilot, "insets", True)),
         "completed": (bool(sim_report.get("completed", False)) or mission_completed)
         and not interrupted,
         "mission_completed": mission_completed,

@@ -52,7 +52,7 @@ TRANSPORTS = ("wire", "in-process")
 #: the same mission (and between the transports).
 MACHINE_KEYS = ("wall_time", "speedup", "sim_timing_ms_per_frame", "cpu_ms_per_frame", "snapshot",
                 "in_process", "work_ms_median", "work_ms_p99", "work_cpu_ms_median",
-                "work_cpu_ms_p99", "transport", "run_wall_time", "host", "project",
+                "work_cpu_ms_p99", "transport", "run_wall_time", "host", "project", "insets",
                 # answers and latencies: measured on the wire only (and at real time they
                 # measure the machine); the lock-step frames are answered either way
                 "telemetries_per_frame", "frames_unanswered", "answer_latency_ms_p50",

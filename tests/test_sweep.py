@@ -60,6 +60,28 @@ def test_wire_and_in_process_runs_give_the_same_figures_and_one_job_the_same_as_
     assert {r["seed"]: sweep.mission_figures(r) for r in serial["runs"]} == inproc
 
 
+def test_skipping_the_insets_nobody_sees_changes_no_figure(tmp_path):
+    """In process nobody sees the insets, so the missions skip them; ``--draw-insets`` draws
+    them as the wire mission does: the same figures either way."""
+    args = ("--worlds", "default", "--seeds", "0,3", "--duration", "10", "--jobs", "2")
+    skipped, _ = run_sweep(tmp_path, *args, name="skipped")
+    drawn, _ = run_sweep(tmp_path, *args, "--draw-insets", name="drawn")
+    assert [r["insets"] for r in skipped["runs"]] == [False, False]
+    assert [r["insets"] for r in drawn["runs"]] == [True, True]
+    assert [sweep.mission_figures(r) for r in skipped["runs"]] == \
+        [sweep.mission_figures(r) for r in drawn["runs"]]
+    assert all(r["completed"] and r["distance_driven"] > 5 for r in skipped["runs"])
+
+
+def test_the_explorer_without_insets_drives_the_same_mission():
+    from mission.inprocess import mission
+
+    drawn = mission("explorer", seed=1, duration=8.0, insets=True, wire_like=True)
+    skipped = mission("explorer", seed=1, duration=8.0, wire_like=True)  # the default: skipped
+    assert sweep.mission_figures(drawn) == sweep.mission_figures(skipped)
+    assert skipped["distance_driven"] > 1.0 and skipped["mapped_percent"] > 1.0
+
+
 def test_in_process_run_is_the_mission_api_run():
     """A sweep's in-process run is ``mission.inprocess.mission(wire_like=True)``'s mission."""
     from mission.inprocess import mission

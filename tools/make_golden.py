@@ -105,13 +105,17 @@ def record_mission(path: Path, duration: float, seed: int) -> dict:
             "samples_collected": info["samples_collected"], "seed": seed, "duration": duration}
 
 
-def golden_of(telemetries: Iterator[dict[str, str]], ground_truth) -> dict:
-    """Play each telemetry ``CHAINS`` times through a fresh ``Autopilot``; hash every answer."""
+def golden_of(telemetries: Iterator[dict[str, str]], ground_truth, insets: bool = True) -> dict:
+    """Play each telemetry ``CHAINS`` times through a fresh ``Autopilot``; hash every answer.
+    Without ``insets`` the autopilot is told that nobody sees them (``skip_insets``)."""
     import numpy as np
 
+    from autopilots import skip_insets
     from autopilots.report import ReportAutopilot as Autopilot
 
     autopilot = Autopilot.create(ground_truth)
+    if not insets:
+        skip_insets(autopilot)
     rows = []
     frame = -1
     for frame, tel in enumerate(telemetries):
