@@ -165,6 +165,13 @@ class RoverAutopilot(Autopilot):
     # The map inset's JPEG: a view equal to the last one encoded is not encoded again. (The
     # vision inset is encoded once per distinct frame already: see Frame.vision_b64.)
     map_jpeg: JpegCache = dataclasses.field(default_factory=JpegCache, repr=False)
+    #: A subclass sets it when a ``drive`` on the same frame at the same pose as the drive
+    #: before leaves the scored channels of the map (navigable and rock) as they were: then
+    #: ``stats`` scored right after that drive are kept instead of scoring the map again.
+    repeat_keeps_scores: ClassVar[bool] = False
+    # The last drive's frame and pose, and whether ``stats`` were scored right after it.
+    _last_drive: "tuple[Frame, tuple] | None" = dataclasses.field(default=None, repr=False)
+    _scored_last_drive: bool = dataclasses.field(default=False, repr=False)
     _fps_frames: int = 0
     _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
 
@@ -203,6 +210,10 @@ class RoverAutopilot(Autopilot):
             if last is None or telemetry.img is not last.decoded[1]:
                 last = self.last_frame = Frame((data["image"], telemetry.img, telemetry.jpeg),
                                                  segment(telemetry.img))
+            drive = (last, (Rover.pos, Rover.yaw))
+            repeat = self._scored_last_drive and self._last_drive is not None \
+                and self._last_drive[0] is last and self._last_drive[1] == drive[1]
+            self._last_drive, self._scored_last_drive = drive, False
             self.drive(telemetry, last)
             pickup = Rover.send_pickup and telemetry.near_sample and not telemetry.picking_up
             Rover.send_pickup = False
@@ -211,7 +222,9 @@ class RoverAutopilot(Autopilot):
                 self.telemetry = telemetry
                 log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
                 return "pickup", {}
-            self.stats = self.score_map()
+            if not (repeat and self.repeat_keeps_scores and self.stats is not None):
+                self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
+            self._scored_last_drive = True
             if self.insets:
                 if last.vision_b64 is None:  # the vision image depends on the segmentation alone
                     last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
@@ -246,12 +259,6 @@ class RoverAutopilot(Autopilot):
         ``perception.segment`` of the camera image (warped, navigable, obstacles, rocks).
         """
         raise NotImplementedError(f"{type(self).__name__} must implement drive()")
-
-    def score_map(self) -> MapStats:
-        """The scores of ``rover.worldmap`` right after this telemetry's ``drive``
-        (``map_statistics``); a subclass that knows them unchanged may return ``self.stats``."""
-        Rover = self.rover
-        return map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
 
     def _log_rate(self) -> None:
         elapsed = time.monotonic() - self._fps_t0

@@ -23,30 +23,15 @@ from supporting_functions import Telemetry
 class ReportAutopilot(RoverAutopilot):
     """``--autopilot report``: the report's perception and decision, constant for constant."""
 
-    # The frame and pose of the last drive, and whether ``stats`` were scored right after it.
-    _last_drive: "tuple[Frame, tuple] | None" = None
-    _scored: bool = False
-    _same_scores: bool = False
+    # A repeat of the frame at the same pose (the simulator's other chains): perception applies
+    # the same world cells again, which leaves the navigable and rock channels as they were
+    # (only obstacle evidence grows), so the scores are the last ones.
+    repeat_keeps_scores = True
 
     def drive(self, telemetry: Telemetry, frame: Frame) -> None:
         """``perception_step`` (with the frame's cached segmentation), then ``decision_step``."""
-        pose = (self.rover.pos, self.rover.yaw)
-        last = self._last_drive
-        # The same frame at the same pose again (the simulator's other chains): perception
-        # applies the same world cells again, which leaves the navigable and rock channels as
-        # they were (only obstacle evidence grows), so the scores after it are the last ones.
-        self._same_scores = self._scored and last is not None and last[0] is frame \
-            and last[1] == pose
-        self._last_drive, self._scored = (frame, pose), False
         perception_step(self.rover, segmentation=frame.segmentation)
         decision_step(self.rover)
-
-    def score_map(self):
-        """The last scores for a repeat of the last scored frame and pose, else scored anew."""
-        if not (self._same_scores and self.stats is not None):
-            self.stats = super().score_map()
-        self._scored = True
-        return self.stats
 
 
 def warm_up(ground_truth: np.ndarray) -> float:

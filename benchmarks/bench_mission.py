@@ -20,7 +20,8 @@ the wire's telemetries, 3 chains) in this process, twice:
    encoding (map view and both JPEGs), and ``other``: the rest of the loop (total minus the
    stages; the wrappers' own cost lands here and in the stages).
 
-Prints the medians over ``--repeat`` runs per autopilot and, with ``--out``, writes them as JSON.
+The missions run as a sweep's do (``mission.task``: OpenCV on one thread, glibc's allocator
+tuned). Prints the medians over ``--repeat`` runs per autopilot and, with ``--out``, writes them as JSON.
 The figures of every run are printed too: they are the same in each repetition (lock-step).
 The benchmark runs on older checkouts as well (copy it there): a stage or option the code does
 not have is left out, so ``before`` and ``after`` are measured with the same script.
@@ -41,6 +42,10 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 import autopilots.base as base  # noqa: E402
 import mission.inprocess as inprocess  # noqa: E402
+try:
+    import mission.task as task  # noqa: E402
+except ImportError:  # a checkout before issue #17
+    task = None
 import roversim.camera as camera  # noqa: E402
 import roversim.simulator as simulator  # noqa: E402
 from autopilots.registry import autopilot_class  # noqa: E402
@@ -151,6 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     tune_malloc()  # as every mission process does (server.startup.start_up)
+    if task is not None:  # as a sweep runs its missions since issue #17: OpenCV on one thread
+        task.use_one_core()
     results = []
     for autopilot in args.autopilot:
         result = bench(autopilot, args)

@@ -1,7 +1,8 @@
 """``python -m mission.sweep``: missions over worlds and seeds, in parallel, with one report.
 
 Each run is the mission of ``python rover_drive.py --sim`` (``mission.run``), in a fresh process
-of its own: over the wire (the server in that process on its own free port, ``python -m
+of its own (``--backend local``, the default) or in a Ray task (``--backend ray``, on a local Ray
+or on a cluster: ``mission.ray_backend``): over the wire (the server in that process on its own free port, ``python -m
 roversim`` in another, real sockets) or in process (the same telemetries and answers without
 sockets: the same figures). Time is lock-step, so the figures of a run do not depend on
 ``--jobs`` or on the machine; only the wall-clock time does. ``--pace realtime --speed K``
@@ -15,6 +16,7 @@ Examples::
     python -m mission.sweep --generate 11 23 --seeds 0 1 2 --autopilot mypkg.mod:MyAutopilot
     python -m mission.sweep --worlds default --seeds 0 3 --transport both   # wire vs in process
     python -m mission.sweep --worlds default --seeds 0-3 --pace realtime --speed 4   # as Unity
+    python -m mission.sweep --backend ray --address auto --seeds 0-99   # on a Ray cluster
 
 Shows one progress bar over all runs (simulated seconds done / total) and a line per run as it
 finishes, then the table of runs, the mean / worst table per world and the sweep's speed.

@@ -36,6 +36,14 @@ def init_worker(queue: Any) -> None:
     _progress_queue = queue
 
 
+def use_one_core() -> None:
+    """A sweep runs one mission per core: OpenCV on one thread (its own worker threads would
+    only compete with the other missions for the cores; the results are the same)."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def run_one(index: int, argv: list[str], queue: Any = None) -> dict:
     """One mission, as ``python rover_drive.py --sim`` runs it (``argv``); returns its report.
 
@@ -46,6 +54,8 @@ def run_one(index: int, argv: list[str], queue: Any = None) -> dict:
     if str(REPO) not in sys.path:
         sys.path.insert(0, str(REPO))
     from mission import run as mission_run
+
+    use_one_core()
 
     queue = _progress_queue if queue is None else queue
     listener = None
