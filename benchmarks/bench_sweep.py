@@ -11,13 +11,17 @@ Each round runs the same sweep (``python -m mission.sweep --worlds default --see
 (the order turns each round, so that a change in the machine's load hits each one), each a
 process of its own. Per configuration it prints the medians of the command's whole wall time
 (the Ray backend's start and stop included), of the sweep's own wall time (from the first
-mission submitted to the last report) and of the backend's start-up, then the ratios the
-targets speak of, and whether every configuration gave every run the same figures.
+mission submitted to the last report), of the backend's start-up, of the missions' CPU time
+per simulated frame and of the load average while it ran, then the ratios the targets speak
+of, and whether every configuration gave every run the same figures. On a machine that other
+work keeps busy the wall times measure that work as much as the sweep: the missions' CPU time
+per frame shows what the backend itself costs them.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -39,14 +43,20 @@ def run(config: str, args: argparse.Namespace, out: Path) -> dict:
     cmd = [sys.executable, "-m", "mission.sweep", "--no-progress", "--worlds", "default",
            "--seeds", args.seeds, "--duration", repr(args.duration), "--autopilot", args.autopilot,
            "--backend", backend, "--jobs", str(jobs), "--out", str(out)]
+    load0 = os.getloadavg()[0]
     t0 = time.monotonic()
     done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     total = time.monotonic() - t0
     if done.returncode != 0:
         raise SystemExit(f"{config}: exit code {done.returncode}\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
     result = json.loads(out.read_text())
+    cpu = [r["cpu_ms_per_frame"]["in_process"] for r in result["runs"]]
     return {"command_s": total, "sweep_s": result["sweep"]["wall_time"],
             "start_s": result["sweep"].get("backend_start", 0.0),
+            # CPU ms per simulated frame of each mission (median): what a mission costs its
+            # core, which the machine's other load hardly moves
+            "cpu_ms_per_frame": statistics.median(cpu),
+            "load": round((load0 + os.getloadavg()[0]) / 2, 1),
             "figures": [mission_figures(r) for r in result["runs"]]}
 
 
@@ -72,13 +82,15 @@ def main(argv: list[str] | None = None) -> int:
                 figures.append(got.pop("figures"))
                 times[config].append(got)
                 print(f"round {r + 1} {config:14s} command {got['command_s']:6.1f} s  sweep "
-                      f"{got['sweep_s']:6.1f} s  backend start {got['start_s']:4.1f} s", flush=True)
+                      f"{got['sweep_s']:6.1f} s  backend start {got['start_s']:4.1f} s  CPU "
+                      f"{got['cpu_ms_per_frame']:.2f} ms per frame  load {got['load']}", flush=True)
     medians = {c: {k: round(statistics.median(t[k] for t in v), 2) for k in v[0]}
                for c, v in times.items()}
     print("\nmedians over", args.rounds, "rounds")
     for config, m in medians.items():
         print(f"  {config:14s} command {m['command_s']:6.1f} s  sweep {m['sweep_s']:6.1f} s  "
-              f"backend start {m['start_s']:4.1f} s")
+              f"backend start {m['start_s']:4.1f} s  CPU {m['cpu_ms_per_frame']:.2f} ms per frame  "
+              f"load {m['load']}")
     ratios = {"ray / local, 2 jobs, command": medians["ray, 2 CPUs"]["command_s"] / medians["local, 2 jobs"]["command_s"],
               "ray / local, 2 jobs, sweep": medians["ray, 2 CPUs"]["sweep_s"] / medians["local, 2 jobs"]["sweep_s"]}
     if not args.no_serial:

@@ -5,8 +5,8 @@ Ray is optional (``pip install -r requirements-ray.txt``); this module is import
 its command line, with the files it names sent along as contents (``mission.task.pack``), so a
 worker on another machine needs only the project. A task whose worker dies is run again once
 (``max_retries=1``); a mission that raises is not (it would raise again) and comes back as its
-exception. The missions' progress comes back through a Ray queue, to the same progress bar as
-the local backend's.
+exception. The missions' progress comes back through an actor (``ProgressQueue``), to the same
+progress bar as the local backend's.
 
 Without an address, a local Ray is started for the sweep with ``--jobs`` CPUs (no dashboard)
 and its workers run this checkout in place. With ``address`` ("auto": the cluster ``ray start``
@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import logging
 import os
+import queue as queue_module
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import ray
-from ray.util.queue import Queue
 
 from .task import REPO, Packed, pack, run_one, unpack
 
@@ -31,6 +32,45 @@ log = logging.getLogger("mission.sweep")
 
 #: Not sent to a cluster with the project: what no mission reads.
 SHIP_EXCLUDES = [".git", "tests", "docs", "runs", "test-artifacts", "out"]
+
+
+@ray.remote(num_cpus=0)
+class _Inbox:
+    """The missions' progress lines, kept until the sweep takes them."""
+
+    def __init__(self) -> None:
+        self.items: list = []
+
+    def put(self, item: Any) -> None:
+        self.items.append(item)
+
+    def take(self) -> list:
+        items, self.items = self.items, []
+        return items
+
+
+class ProgressQueue:
+    """The missions' progress, as ``run_one`` and the sweep's progress bar use a queue.
+
+    ``put`` (in a task) never waits: a task blocked in ``ray.get`` gives its CPU back to Ray,
+    which would start another mission on it, more at once than the sweep's CPUs. ``get`` (in
+    the sweep) raises ``queue.Empty`` after ``timeout`` seconds without a line, like a queue's.
+    """
+
+    def __init__(self) -> None:
+        self.inbox = _Inbox.remote()
+        self._buffer: list = []
+
+    def put(self, item: Any) -> None:
+        self.inbox.put.remote(item)
+
+    def get(self, timeout: float = 0.1) -> Any:
+        if not self._buffer:
+            self._buffer = ray.get(self.inbox.take.remote())
+        if not self._buffer:
+            time.sleep(timeout)
+            raise queue_module.Empty
+        return self._buffer.pop(0)
 
 
 @ray.remote(num_cpus=1, max_retries=1)
@@ -79,7 +119,7 @@ class RayBackend:
         self.cpus = int(ray.cluster_resources().get("CPU", 0))
         log.info("Ray %s: %d CPUs (%s)", ray.__version__, self.cpus,
                  getattr(context, "address_info", {}).get("address", self.address or "local"))
-        self.queue = Queue(actor_options={"num_cpus": 0})
+        self.queue = ProgressQueue()
         return self
 
     def __exit__(self, *exc: Any) -> None:

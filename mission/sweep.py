@@ -329,6 +329,10 @@ def open_backend(args: argparse.Namespace, jobs: int) -> Any:
                       verbose=args.verbose)
 
 
+def cpus(count: int) -> str:
+    return f"{count} CPU" + ("" if count == 1 else "s")
+
+
 def failure_report(exc: BaseException, pace: str, speed: float | None) -> dict:
     """The report of a run that failed: its error's first line and its detail."""
     text = str(exc).strip()
@@ -353,7 +357,7 @@ def sweep(runs: list[Run], duration: float, jobs: int, progress: bool = True,
 
     queue = backend.queue
     done_sim = [0.0] * len(runs)
-    where = f"{jobs} jobs" if backend.name == "local" else f"ray, {backend.cpus} CPUs"
+    where = f"{jobs} jobs" if backend.name == "local" else f"ray, {cpus(backend.cpus)}"
     bar = tqdm(total=len(runs) * duration, unit="sim s", desc=f"sweep ({where})",
                disable=not progress, file=sys.stderr,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]{postfix}")
@@ -631,7 +635,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(summary_table(summary))
     print()
-    at_once = f"{jobs} at a time" if backend.name == "local" else f"on {backend.cpus} Ray CPUs"
+    at_once = f"{jobs} at a time" if backend.name == "local" else f"on {cpus(backend.cpus)} of Ray"
     print(f"sweep: {len(runs)} missions ({args.autopilot}), {at_once}, {wall:.1f} s wall-clock "
           f"({total:.1f} s with the {backend.name} backend's start and stop), "
           f"{timing['throughput']:.2f} simulated s per wall-clock s")

@@ -33,18 +33,22 @@ def figures_by_run(result: dict) -> dict:
 
 @requires_ray
 def test_ray_backend_gives_the_figures_of_the_local_backend(tmp_path):
-    common = ("--worlds", "default", "--seeds", "0,1", "--duration", "20", "--jobs", "2")
-    local, _, _ = run_sweep(tmp_path, *common, name="local")
-    ray, stdout, stderr = run_sweep(tmp_path, *common, "--backend", "ray", name="ray")
+    """2 seeds x 20 simulated s: a local Ray with one CPU (one worker runs both missions, one
+    after the other) gives the figures of two local processes at once."""
+    common = ("--worlds", "default", "--seeds", "0,1", "--duration", "20")
+    local, _, _ = run_sweep(tmp_path, *common, "--jobs", "2", name="local")
+    ray, stdout, stderr = run_sweep(tmp_path, *common, "--jobs", "1", "--backend", "ray", name="ray")
     assert ray["sweep"]["backend"] == "ray" and local["sweep"]["backend"] == "local"
-    assert ray["sweep"]["cpus"] == 2  # the local Ray got --jobs CPUs
+    assert ray["sweep"]["cpus"] == 1  # the local Ray got --jobs CPUs, and used no more: the
+    # missions ran one after the other (a task waiting on Ray would lend its CPU to the next)
+    assert sum(r["run_wall_time"] for r in ray["runs"]) <= ray["sweep"]["wall_time"]
     assert figures_by_run(ray) == figures_by_run(local)
     assert all(r["completed"] and r["sim_time"] == 20.0 for r in ray["runs"])
     assert ray["summary"] == local["summary"] or all(  # the summary's speed-ups differ
         {k: v for k, v in ray["summary"][g].items() if k != "speedup"}
         == {k: v for k, v in local["summary"][g].items() if k != "speedup"} for g in local["summary"])
     # The same line per run and tables as the local backend, and a quiet Ray.
-    assert stdout.count("default    seed ") == 2 and "on 2 Ray CPUs" in stdout
+    assert stdout.count("default    seed ") == 2 and "on 1 CPU of Ray" in stdout
     assert "Ray" not in stderr and "WARNING" not in stderr, stderr[-2000:]
     # Without --ship-project a local Ray's workers run this checkout in place.
     assert {r["project"] for r in ray["runs"]} == {str(REPO)}
