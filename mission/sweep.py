@@ -26,6 +26,7 @@ tables' figures; ``results.csv`` beside it has one row per run.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import logging
@@ -617,7 +618,12 @@ def main(argv: list[str] | None = None) -> int:
     jobs = min(args.jobs, len(runs))
     speed = (1.0 if args.speed is None else args.speed) if args.pace == "realtime" else None
     started = time.monotonic()
-    with open_backend(args, jobs) as backend:
+    with contextlib.ExitStack() as stack:
+        try:
+            backend = stack.enter_context(open_backend(args, jobs))
+        except ConnectionError as exc:  # no Ray cluster at --address
+            log.error("--address %s: %s", args.address, exc)
+            return 2
         startup = time.monotonic() - started
         log.info("%d runs on the %s backend, %d CPUs (started in %.1f s)", len(runs),
                  backend.name, backend.cpus, startup)
