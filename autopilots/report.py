@@ -23,6 +23,11 @@ from supporting_functions import Telemetry
 class ReportAutopilot(RoverAutopilot):
     """``--autopilot report``: the report's perception and decision, constant for constant."""
 
+    # A repeat of the frame at the same pose (the simulator's other chains): perception applies
+    # the same world cells again, which leaves the navigable and rock channels as they were
+    # (only obstacle evidence grows), so the scores are the last ones.
+    repeat_keeps_scores = True
+
     def drive(self, telemetry: Telemetry, frame: Frame) -> None:
         """``perception_step`` (with the frame's cached segmentation), then ``decision_step``."""
         perception_step(self.rover, segmentation=frame.segmentation)

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from autopilots import skip_insets
 from autopilots.registry import create_autopilot
 from roversim.simulator import RoverSim, build_world, ground_truth_of
 from roversim.wire import decode_packet, encode_event, parse_command
@@ -50,21 +51,27 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
     wall0 = time.perf_counter()
     sent = 0
     completed = False
+    answer, command = None, None  # the last answer's text, and the command Unity makes of it
     while sim.time < duration - 1e-9:
         if on_frame is not None:
             on_frame(tel)
         for _ in range(chains - 1 if wire_like and sim.frame == 0 else chains):
             event, payload = autopilot.step(tel, now=sim.frame / fps)
             sent += 1
-            # What Unity receives: the event as JSON text, parsed by its own JSON reader.
-            packet = decode_packet(encode_event(event, payload))
-            sim.apply(parse_command(packet.name, packet.data, sim.locale))
+            # What Unity receives: the event as JSON text, parsed by its own JSON reader (the
+            # same text, as a frame's chains often answer, gives the same command).
+            text = encode_event(event, payload)
+            if text != answer:
+                packet = decode_packet(text)
+                answer, command = text, parse_command(packet.name, packet.data, sim.locale)
+            sim.apply(command)
             if on_answer is not None:
                 on_answer(autopilot)
         if stop_when_completed and getattr(autopilot, "completed", False):
             completed = True
             break
-        tel, _ = sim.step()
+        sim.advance()  # sim.step() without its info(), which nobody reads here
+        tel = sim.telemetry()
     if wire_like and not completed:
         if on_frame is not None:
             on_frame(tel)
@@ -113,16 +120,20 @@ def mission(autopilot: str = "explorer", seed: int = 0, duration: float = 900.0,
             world: Path | None = None, spawn_points: Path | None = None,
             generate: int | None = None, chains: int = CHAINS, fps: float = 30.0,
             n_samples: int | None = None, time_budget: float | None = None,
-            start: tuple[float, float] | None = None, wire_like: bool = False) -> dict:
+            start: tuple[float, float] | None = None, wire_like: bool = False,
+            insets: bool = False) -> dict:
     """Build the world (``roversim.simulator.build_world``) and the autopilot (a name or
     ``module:Class``, with the options it takes: ``fps``, ``time_budget``), run one mission in
     process, return its report (``run_inprocess``'s keys plus ``seed``, ``world``,
-    ``autopilot``)."""
+    ``autopilot``). The answers' insets are drawn only with ``insets`` (nobody sees them here:
+    ``autopilots.skip_insets``)."""
     w = build_world(world, spawn_points, seed, generate, start)
     kwargs = {} if n_samples is None else {"n_samples": n_samples}
     sim = RoverSim(w, fps=fps, **kwargs)
     sim.reset(seed=seed)
     pilot = create_autopilot(autopilot, ground_truth_of(w), fps=fps, time_budget=time_budget)
+    if not insets:
+        skip_insets(pilot)
     report = run_inprocess(pilot, sim, duration, chains=chains, fps=fps, wire_like=wire_like)
     report.update({"seed": seed, "world": w.name, "autopilot": autopilot})
     sim.close()
