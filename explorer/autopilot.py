@@ -34,6 +34,7 @@ import dataclasses
 import logging
 import math
 import time
+from typing import ClassVar
 
 import numpy as np
 from scipy import ndimage
@@ -120,6 +121,8 @@ class ExplorerAutopilot(RoverAutopilot):
     """
 
     OPTIONS = ("fps", "time_budget")  # from the command line (autopilots.registry)
+    # A repeated telemetry (same frame and pose) never touches the map: its scores are kept.
+    repeat_keeps_scores: ClassVar[bool] = True
 
     fps: float = 30.0
     chains: int = 3
