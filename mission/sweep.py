@@ -38,6 +38,7 @@ import sys
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -304,8 +305,25 @@ class LocalBackend:
         self.queue.close()
 
     def results(self, runs: Sequence[Run]) -> Iterator[tuple[Run, dict | BaseException]]:
-        """Submit every run; yield ``(run, report or exception)`` as each finishes."""
-        with ProcessPoolExecutor(max_workers=self.jobs, mp_context=self._ctx,
+        """Submit every run; yield ``(run, report or exception)`` as each finishes.
+
+        A mission whose process dies (a crash, a kill) breaks the pool, and with it every run
+        still in it. Those runs are tried again once, one at a time, so that only the one that
+        dies again is reported failed ("its process died")."""
+        broken: list[Run] = []
+        for run, result in self._pool(runs, self.jobs):
+            if isinstance(result, BrokenProcessPool):
+                broken.append(run)
+            else:
+                yield run, result
+        for run in sorted(broken, key=lambda r: r.index):  # each alone, in a pool of its own
+            for run, result in self._pool([run], 1):
+                if isinstance(result, BrokenProcessPool):
+                    result = RuntimeError(f"its process died, on its retry alone too ({result})")
+                yield run, result
+
+    def _pool(self, runs: Sequence[Run], jobs: int) -> Iterator[tuple[Run, dict | BaseException]]:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=self._ctx,
                                  initializer=init_worker, initargs=(self.queue,),
                                  max_tasks_per_child=1) as pool:
             futures: dict[Future, Run] = {pool.submit(run_one, r.index, r.argv): r for r in runs}

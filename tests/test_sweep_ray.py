@@ -178,3 +178,18 @@ def test_ray_options_need_the_ray_backend():
                            "--address", "auto"], cwd=REPO, capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 2 and "--backend ray" in done.stderr
+
+
+def test_a_local_mission_whose_process_dies_is_retried_alone_then_reported_failed(tmp_path):
+    """--backend local: a mission's process that dies breaks the process pool and every run in
+    it; those are retried once, one at a time, so only the one that dies again fails."""
+    autopilot = failing_plugin(tmp_path, "os._exit(3)", first_other=False)
+    result, stdout, _ = run_sweep(tmp_path, "--worlds", "default", "--generate", "5", "--seeds", "0",
+                                  "--duration", "2", "--backend", "local", "--jobs", "2",
+                                  "--autopilot", autopilot, name="dies-local", returncode=1)
+    default, other = result["runs"]
+    assert "process died" in default["error"], default["error"]
+    assert "error" not in other and other["completed"] and other["sim_time"] == 2.0
+    tries = (tmp_path / "tries.txt").read_text().split()
+    assert tries.count("default") == 2 and tries.count("other") in (1, 2)  # 2: taken down with it
+    assert "default    seed 0   in-process FAILED" in stdout
