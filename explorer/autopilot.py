@@ -70,6 +70,8 @@ class FrameClock:
         self._carry = 0.0  # fraction of a frame carried over from new frames
         self._run = 0  # telemetries of the current distinct frame
         self._runs: collections.deque = collections.deque(maxlen=history)
+        # ticks by where they came from: new frames, and repeats past the usual run (the report)
+        self.ticks_from = {"new": 0, "repeats": 0}
 
     def update(self, is_new: bool, frames: float = 1.0) -> bool:
         if is_new or self.tick < 0:
@@ -90,6 +92,7 @@ class FrameClock:
             n = max(1, int(self._carry + 1e-9))
             self._carry = max(0.0, self._carry - n)
             self.tick += n
+            self.ticks_from["new"] += n
             return True
         self._run += 1
         if self._run <= math.ceil(self.per_frame - 1e-9):
@@ -99,6 +102,7 @@ class FrameClock:
             n = int(self._phase + 1e-9)
             self._phase -= n
             self.tick += n
+            self.ticks_from["repeats"] += n
             return True
         return False
 
@@ -242,6 +246,9 @@ class ExplorerAutopilot(RoverAutopilot):
             "recovery_steps": dict(collections.Counter(self.recovery.history)),
             "plans": self.plans,
             "frames_mapped": self.grid.frames_used,
+            "clock_ticks": dict(self.clock.ticks_from, per_frame=round(self.clock.per_frame, 3),
+                                skip_mean=round(sum(self._skips) / len(self._skips), 3)
+                                if self._skips else 1.0),
             "frames_not_level": self.grid.frames_rejected,
             "work_ms_median": round(float(np.median(work)), 3),
             "work_ms_p99": round(float(np.percentile(work, 99)), 3),
