@@ -54,23 +54,26 @@ class FrameClock:
 
     ``update(is_new, frames)`` per telemetry returns True when a tick begins. A new frame
     advances the clock by ``frames`` (1, or more when frames were skipped; a fraction is carried
-    over, and a new frame always advances it by at least 1). A repeat within a frame's usual run
-    of telemetries does not advance it; past that (a rover standing still: its frames are
-    identical) every ``per_frame`` telemetries are ``frames`` more frames. ``chains`` is the initial guess of
-    telemetries per frame; it is re-estimated from the last ``history`` distinct frames:
-    ``chains`` their median, ``per_frame`` the mean of those not over twice the median (a rover
-    standing still makes one long run). In lock-step both are the chains (3).
+    over, and a new frame always advances it by at least 1). Repeats of a frame stand for more
+    frames only past ``chains`` of them: a rover standing still sends identical frames, each on
+    every chain (its repeats are answered at once, and the simulator, as Unity, sends at most one
+    telemetry per chain per frame), so ``chains`` repeats are one more frame. ``chains`` starts
+    as the given count (Unity's 3) and is the most telemetries any recent moving frame got (over
+    the last ``history`` distinct frames, runs over twice the median left out: those are a rover
+    standing still), never more than the count given: fewer chains show as shorter runs.
     """
 
-    def __init__(self, chains: int = 3, history: int = 31) -> None:
-        self.chains = max(1, int(chains))
-        self.per_frame = float(self.chains)
+    LEARN_AFTER = 10  # distinct frames seen before ``chains`` is re-estimated
+
+    def __init__(self, chains: int = 3, history: int = 301) -> None:
+        self.max_chains = max(1, int(chains))
+        self.chains = self.max_chains
         self.tick = -1
-        self._phase = 0.0  # frames counted by the repeats since the last new frame
+        self._since = 0  # repeats since the last tick
         self._carry = 0.0  # fraction of a frame carried over from new frames
         self._run = 0  # telemetries of the current distinct frame
         self._runs: collections.deque = collections.deque(maxlen=history)
-        # ticks by where they came from: new frames, and repeats past the usual run (the report)
+        # ticks by where they came from: new frames, and repeats (the explorer's report)
         self.ticks_from = {"new": 0, "repeats": 0}
 
     def update(self, is_new: bool, frames: float = 1.0) -> bool:
@@ -78,13 +81,11 @@ class FrameClock:
             if self._run:
                 self._runs.append(self._run)
                 runs = sorted(self._runs)
-                self.chains = max(1, runs[len(runs) // 2])
-                usual = [r for r in runs if r <= 2 * self.chains]
-                self.per_frame = sum(usual) / len(usual)
+                if len(runs) >= self.LEARN_AFTER:  # fewer chains: only on enough evidence
+                    median = runs[len(runs) // 2]
+                    self.chains = max(1, min(self.max_chains, max(r for r in runs if r <= 2 * median)))
             self._run = 1
-            # a run longer than usual is a rover standing still: its first telemetry past the
-            # usual run begins the next (identical) frame
-            self._phase = 1.0 - frames / self.per_frame
+            self._since = 0
             if self.tick < 0:
                 self.tick = 0
                 return True
@@ -95,14 +96,11 @@ class FrameClock:
             self.ticks_from["new"] += n
             return True
         self._run += 1
-        if self._run <= math.ceil(self.per_frame - 1e-9):
-            return False  # a repeat within the usual run: the frame already counted
-        self._phase += frames / self.per_frame
-        if self._phase >= 1.0 - 1e-9:
-            n = int(self._phase + 1e-9)
-            self._phase -= n
-            self.tick += n
-            self.ticks_from["repeats"] += n
+        self._since += 1
+        if self._since >= self.chains:
+            self._since = 0
+            self.tick += 1
+            self.ticks_from["repeats"] += 1
             return True
         return False
 
@@ -246,7 +244,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "recovery_steps": dict(collections.Counter(self.recovery.history)),
             "plans": self.plans,
             "frames_mapped": self.grid.frames_used,
-            "clock_ticks": dict(self.clock.ticks_from, per_frame=round(self.clock.per_frame, 3),
+            "clock_ticks": dict(self.clock.ticks_from, chains=self.clock.chains,
                                 skip_mean=round(sum(self._skips) / len(self._skips), 3)
                                 if self._skips else 1.0),
             "frames_not_level": self.grid.frames_rejected,

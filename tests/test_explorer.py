@@ -396,19 +396,22 @@ def test_frame_clock_counts_frames_not_telemetries():
     assert one.tick == 39 and one.chains == 1
 
 
-def test_frame_clock_with_fewer_telemetries_per_frame_than_chains():
-    """On Unity's clock a frame gets 1 or 2 telemetries, not 3: standing still, 60 telemetries
-    at 1.5 per frame are 40 frames (the old rule, a tick per `chains` repeats, counted 60)."""
+def test_frame_clock_when_slow_answers_give_moving_frames_fewer_telemetries():
+    """On Unity's clock a slow autopilot's moving frames get 1, 2 or 3 telemetries, but standing
+    still its repeats are answered at once and every chain sends each identical frame (at most
+    one telemetry per chain per frame): 60 of them are 20 frames. Counting repeats by the
+    median run (2 here), as before, made 30 (issue #16: the clock ran fast at --speed 4)."""
     clock = FrameClock(chains=3)
-    for i in range(40):  # moving frames, alternately 1 and 2 telemetries
+    for i in range(60):  # moving frames, 1, 2, 3, 1, 2, 3, ... telemetries each
         clock.update(True)
-        if i % 2:
+        for _ in range(i % 3):
             clock.update(False)
-    assert clock.tick in (39, 40) and clock.per_frame == pytest.approx(1.5, abs=0.05)  # 40: learning
+    assert clock.tick == 59 and clock.chains == 3
     t0 = clock.tick
     for _ in range(60):
         clock.update(False)
-    assert 37 <= clock.tick - t0 <= 41
+    assert clock.tick - t0 == 20
+    assert clock.ticks_from == {"new": 59, "repeats": 20}
 
 
 def test_pickup_only_when_near_and_stopped_and_not_picking_up():
@@ -775,7 +778,9 @@ def test_the_explorer_clock_counts_frames_it_never_saw(every):
     """On Unity's clock a slow autopilot sees only every n-th frame (the simulator sends the
     newest one when an answer arrives). The explorer's simulated time must still follow the
     simulator's while it drives (issue #16): 40 simulated s on the default world, the autopilot
-    answering 1 frame in ``every`` (3 chains each), the commands held in between."""
+    answering 1 frame in ``every`` (3 chains each), the commands held in between; a frame that
+    repeats the pose of the last one answered is answered at once (a repeat costs nothing), on
+    every chain, as Unity's chains then send every frame."""
     from autopilots.registry import create_autopilot
     from roversim.simulator import RoverSim, build_world, ground_truth_of
     from roversim.wire import decode_packet, encode_event, parse_command
@@ -785,8 +790,11 @@ def test_the_explorer_clock_counts_frames_it_never_saw(every):
     sim.reset(seed=0)
     pilot = create_autopilot("explorer", ground_truth_of(world))
     tel = sim.telemetry()
+    last_pose = None
     while sim.time < 40.0:
-        if sim.frame % every == 0:
+        pose = (sim.dynamics.x, sim.dynamics.y, sim.dynamics.yaw)
+        if sim.frame % every == 0 or pose == last_pose:
+            last_pose = pose
             for _ in range(3):
                 event, payload = pilot.step(tel, now=None)
                 packet = decode_packet(encode_event(event, payload))
