@@ -18,8 +18,8 @@ answer again (no tick), except that a run of repeats as long as the chains per f
 from moving frames) is a new, identical frame (a rover standing still), see :class:`FrameClock`.
 Frames it never saw (a simulator on the wall clock, as Unity, sends the newest frame when an
 answer arrives, so a slow answer skips frames) are counted from the motion: a rover at speed
-``v`` that moved ``d`` since the last frame it saw was away ``d * fps / v`` frames; standing or
-turning in place, the mean of that count over the recent moving frames stands in for it.
+``v`` that moved ``d`` since the last frame it saw was away ``d * fps / v`` frames; turning in
+place, the mean of that count over the recent moving frames stands in for it.
 
 Ground truth is never used for a decision and neither are the telemetry's ``samples_x/_y``:
 rocks come from the camera's rock mask; ``sample_count`` (samples remaining) tells how many are
@@ -245,8 +245,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "plans": self.plans,
             "frames_mapped": self.grid.frames_used,
             "clock_ticks": dict(self.clock.ticks_from, chains=self.clock.chains,
-                                skip_mean=round(sum(self._skips) / len(self._skips), 3)
-                                if self._skips else 1.0),
+                                skip_mean=round(self._skip_mean(), 3)),
             "frames_not_level": self.grid.frames_rejected,
             "work_ms_median": round(float(np.median(work)), 3),
             "work_ms_p99": round(float(np.percentile(work, 99)), 3),
@@ -275,7 +274,7 @@ class ExplorerAutopilot(RoverAutopilot):
                 self._samples_seen = list(zip(map(float, xs), map(float, ys)))
         pose = (float(rover.pos[0]), float(rover.pos[1]), float(rover.yaw))
         new_frame = frame is not self._prev_frame or pose != self._prev_pose
-        if not self.clock.update(new_frame, self._frames_since(pose, new_frame)):
+        if not self.clock.update(new_frame, self._frames_since(pose) if new_frame else 1):
             self._emit(self.cmd, pickup=False)  # a repeat of the frame just answered
             return
         tick = self.clock.tick
@@ -306,20 +305,22 @@ class ExplorerAutopilot(RoverAutopilot):
     SKIP_MIN_RATIO = 1.6
     SKIP_MAX = 15
 
-    def _frames_since(self, pose: tuple[float, float, float], new_frame: bool) -> float:
-        """Frames since the last one seen: from the motion when moving (1 unless the rover,
-        at a steady speed, covered clearly more than a frame's distance), else the mean of
-        the recent moving counts."""
+    def _frames_since(self, pose: tuple[float, float, float]) -> float:
+        """Frames since the last one seen, for a new frame: from the motion when moving (1
+        unless the rover, at a steady speed, covered clearly more than a frame's distance),
+        else (turning in place) the mean of the recent moving counts."""
         prev = self._prev_pose
         v = abs(float(self.rover.vel or 0.0))
-        if new_frame and prev is not None and v >= self.SKIP_MIN_SPEED:
+        if prev is not None and v >= self.SKIP_MIN_SPEED:
             ratio = math.hypot(pose[0] - prev[0], pose[1] - prev[1]) * self.fps / v
             frames = min(int(round(ratio)), self.SKIP_MAX) if ratio >= self.SKIP_MIN_RATIO else 1
             self._skips.append(frames)
             return frames
-        if not self._skips:
-            return 1
-        return sum(self._skips) / len(self._skips)
+        return self._skip_mean()
+
+    def _skip_mean(self) -> float:
+        """The mean of the recent moving frames-since counts (1 before any)."""
+        return sum(self._skips) / len(self._skips) if self._skips else 1.0
 
     def _emit(self, cmd: Command, pickup: bool) -> None:
         rover = self.rover

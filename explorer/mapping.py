@@ -245,9 +245,12 @@ class EvidenceGrid:
     def navigable(self) -> np.ndarray:
         """bool (size, size) ``[y, x]``: cells decided navigable."""
         if self._navigable is None:
-            votes = self.nav + self.obs
-            self._navigable = (self.nav >= self.min_pixels) & (self.nav >= self.nav_ratio * votes)
+            self._navigable = self._navigable_by(self.nav_ratio)
         return self._navigable
+
+    def _navigable_by(self, ratio: float) -> np.ndarray:
+        """Cells with ``min_pixels`` navigable votes or more, at least ``ratio`` of all votes."""
+        return (self.nav >= self.min_pixels) & (self.nav >= ratio * (self.nav + self.obs))
 
     @property
     def obstacle(self) -> np.ndarray:
@@ -270,7 +273,7 @@ class EvidenceGrid:
         obstacle / rock / navigable cells (navigable by ``map_ratio``), 0 elsewhere (scored by
         ``supporting_functions.map_statistics``, drawn by ``map_view``).
         """
-        mapped = (self.nav >= self.min_pixels) & (self.nav >= self.map_ratio * (self.nav + self.obs))
+        mapped = self._navigable_by(self.map_ratio)
         worldmap[:, :, 0] = ((self.obs >= self.min_pixels) & ~mapped) * np.float32(255)
         worldmap[:, :, 2] = mapped * np.float32(255)
         worldmap[:, :, 1] = 0
