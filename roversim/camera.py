@@ -57,10 +57,10 @@ from typing import ClassVar, Iterable, Sequence
 import cv2
 import numpy as np
 
-from roversim.raymarch import render_level_canvas, tilt_bounds
+from roversim.raymarch import draw_sample_patch, render_level_canvas, tilt_bounds
 from formats.camera import (ROVER_TO_CV, STANDARD, STANDARD_ORIGIN_AHEAD_M, UNITY,  # noqa: F401 (re-exported)
                             CameraModel, rot_x, rot_y)
-from roversim.world import World
+from roversim.world import World, edt
 
 log = logging.getLogger(__name__)
 
@@ -208,6 +208,8 @@ class Renderer:
         self._zg = (cam.cam_height_m / -self._t[:self._jh]).astype(np.float32)  # floor depth per row
         self._build_fields(rng)
         self._build_tables(rng)
+        self._gold_rgb = np.array(self.GOLD_RGB, np.float64)  # for raymarch.draw_sample_patch
+        self._outline_rgb = np.array(self.OUTLINE_RGB, np.float64)
         self._build_kernel_args()
 
     # ------------------------------------------------------------ precompute
@@ -233,7 +235,7 @@ class Renderer:
         # (the camera sees a wall there, and the rover cannot climb it) rather than lying flat.
         core = ~nav & ~rocks & (d_floor <= cls.FLOOR_GROW)
         if core.any():
-            d_edge = cv2.distanceTransform((~nav).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / F
+            d_edge = edt(~nav) / F
             ramp = np.where(core, np.clip(d_edge / (cls.WALL_CORE / 2), 0.0, 1.0), ramp)  # steep
         ramp = np.where(rocks, 1.0, ramp * ramp * (3.0 - 2.0 * ramp))
         return nav, np.where(nav, 0.0, h * ramp).astype(np.float32)
@@ -255,7 +257,7 @@ class Renderer:
         self._fine_h = np.ascontiguousarray(h).ravel()
         # floor clearance (m): every point closer than this to a cell's centre area is floor
         # (distance to the nearest non-floor cell centre, less a cell diagonal and CLEAR_MARGIN)
-        dist = cv2.distanceTransform((h == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / F
+        dist = edt(h == 0) / F
         self._clear = (dist - (math.sqrt(2.0) / F + self.CLEAR_MARGIN)).astype(np.float32).ravel()
         # wall shading: Lambert on the smoothed height field, times soft albedo blotches
         hs = cv2.GaussianBlur(h, (0, 0), 1.0 * F)  # 1 m: hides the facets of the bilinear 1 m field
@@ -269,7 +271,7 @@ class Renderer:
         shade = albedo * (self.ROCK_AMBIENT + (1 - self.ROCK_AMBIENT) * lam ** self.ROCK_LAMBERT_EXP) * (self.ROCK_GAIN / self._TEX_ONE)
         self._shade = np.where(nav, -1.0, shade).astype(np.float32).ravel()  # < 0 marks the floor
         # sand fringe next to walls (sampled bilinearly: smooth near the rover)
-        d_wall = cv2.distanceTransform(nav.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / F
+        d_wall = edt(nav) / F
         fringe = 1.0 - self.FRINGE_DEPTH * np.exp(-np.maximum(d_wall - 0.5 / F, 0.0) / self.FRINGE_WIDTH)
         # stored at 0.25 m (bilinear keeps it smooth; 1/4 of the memory of the fine grid)
         self._fringe_scale = 4
@@ -368,7 +370,7 @@ class Renderer:
         self._terrain = (self._fine_h, self._shade, self._clear, self._fw, np.float32(self.FINE), self._hc)
         self._rock = (self._rock_tex, self._rn, self._rs, self._rock_lvl, self._rock_off)
         self._sand = (self._sand_tex, self._tn, self._ts, np.ascontiguousarray(self._sand_lvl.ravel()),
-                      np.ascontiguousarray(self._sand_off.ravel()), np.ascontiguousarray(self._sand_base.T),
+                      np.ascontiguousarray(self._sand_off.ravel()), np.ascontiguousarray(self._sand_base),
                       self._fringe.view(np.float32).reshape(-1, 4), self._fringe_w, np.float32(self._fringe_scale))
         self._grid_static = (bool(self.grid), np.float32(self.GRID_LINE_INTENSITY),
                              np.float32(self.GRID_LINE_WIDTH / 2))
@@ -453,7 +455,8 @@ class Renderer:
         grid = self._grid_static + (np.float32(abs(s) / f), np.float32(abs(c) / f),
                                     np.float32(f * self.camera.cam_height_m))
         canvas = np.empty((self._ch, self._cw, 3), np.uint8)
-        zbuf = np.empty((self._ch, self._cw) if need_depth else (1, 1), np.float32)
+        # pixels outside ``bounds`` are not rendered: depth 0 there, so that no sample is drawn on them
+        zbuf = np.zeros((self._ch, self._cw) if need_depth else (1, 1), np.float32)
         render_level_canvas(canvas, zbuf, need_depth, pose, self._full_bounds if bounds is None else bounds,
                             self._march, self._rows, self._terrain, self._rock, self._sand, grid, self._sky_idx,
                             self._lut32)
@@ -584,13 +587,24 @@ class Renderer:
                      sx: float, sy: float, diam: float) -> None:
         """Draw a gold rock (a lumpy ellipsoid ``diam`` wide and SAMPLE_HEIGHT_RATIO ``diam`` tall resting on
         the floor, lit from above) with a thin dark outline into the level canvas, depth-tested
-        against ``zbuf`` (optical depth of the rock centre)."""
+        against ``zbuf`` (optical depth of the rock centre): projected by ``_sample_patch``,
+        drawn by the compiled ``raymarch.draw_sample_patch``."""
+        patch = self._sample_patch(cam_xy, yaw_deg, sx, sy, diam)
+        if patch is not None:
+            draw_sample_patch(canvas, zbuf, *patch, self._gold_rgb, self._outline_rgb)
+
+    def _sample_patch(self, cam_xy: tuple[float, float], yaw_deg: float, sx: float, sy: float,
+                      diam: float) -> tuple | None:
+        """Where the sample at world (sx, sy) (m), ``diam`` wide, lies in the level canvas seen from
+        the camera at ``cam_xy`` with ``yaw_deg``: ``(u_lo, u_hi, v_lo, v_hi, u0, v0, ru, rv, depth,
+        phase)`` (the canvas pixels to test, inclusive; the image centre and radii, px; its optical
+        depth, m, float32; the phase of its lumps, rad), or None behind the camera or off the canvas."""
         a = math.radians(yaw_deg)
         dx, dy = sx - cam_xy[0], sy - cam_xy[1]
         fwd = math.cos(a) * dx + math.sin(a) * dy
         left = -math.sin(a) * dx + math.cos(a) * dy
         if fwd < self.camera.near_m + diam / 2:
-            return
+            return None
         f = self.camera.focal_px
         rx, rz = diam / 2, self.SAMPLE_HEIGHT_RATIO * diam / 2
         u0 = self._ccx - f * left / fwd
@@ -601,26 +615,9 @@ class Renderer:
         u_lo, v_lo = max(u_lo, 0), max(v_lo, 0)
         u_hi, v_hi = min(u_hi, self._cw - 1), min(v_hi, self._ch - 1)
         if u_lo > u_hi or v_lo > v_hi:
-            return
-        uu, vv = np.meshgrid(np.arange(u_lo, u_hi + 1), np.arange(v_lo, v_hi + 1))
-        du, dv = (uu - u0) / max(ru, 0.5), (vv - v0) / max(rv, 0.5)
-        ph = (sx * 12.9898 + sy * 78.233) % (2 * math.pi)  # lumps: a function of the position
-        th = np.arctan2(dv, du)
-        rn = np.hypot(du, dv) / (1.0 + 0.10 * np.sin(3 * th + ph) + 0.06 * np.sin(5 * th + 2 * ph))
-        visible = zbuf[v_lo:v_hi + 1, u_lo:u_hi + 1] > fwd
-        body = (rn <= 1.0) & visible
-        ring = (rn > 1.0) & (rn <= 1.0 + 1.0 / max(min(ru, rv), 0.5)) & visible & (min(ru, rv) >= 2.0)
-        patch = canvas[v_lo:v_hi + 1, u_lo:u_hi + 1]
-        if not body.any():  # smaller than a pixel: paint the pixel containing the centre
-            iu, iv = int(round(u0)), int(round(v0))
-            if 0 <= iv < self._ch and 0 <= iu < self._cw and zbuf[iv, iu] > fwd:
-                canvas[iv, iu] = np.array(self.GOLD_RGB, np.uint8)
-            return
-        light = np.clip(1.05 - 0.25 * dv - 0.08 * du, 0.8, 1.25)[..., None]  # lit from above
-        gold = np.clip(np.array(self.GOLD_RGB) * light, 0, 255).astype(np.uint8)
-        patch[ring] = (0.4 * patch[ring] + 0.6 * np.array(self.OUTLINE_RGB)).astype(np.uint8)
-        patch[body] = gold[body]
-        zbuf[v_lo:v_hi + 1, u_lo:u_hi + 1][body] = fwd
+            return None
+        phase = (sx * 12.9898 + sy * 78.233) % (2 * math.pi)  # lumps: a function of the position
+        return u_lo, u_hi, v_lo, v_hi, u0, v0, ru, rv, np.float32(fwd), phase
 
 
 def _running_max(a: np.ndarray, scratch: np.ndarray) -> np.ndarray:

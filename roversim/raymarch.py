@@ -28,8 +28,9 @@ same order, but column by column and only as far as each column needs:
   test of the sample's cell; the NumPy reference looks the cell up again from the depth in
   metres, which can only differ for a point within float32 rounding of a cell edge.
 
-Pixels are shaded column by column into colour-table indices (int16), then the colours are
-written row by row into the canvas. Canvas frame: the level camera's image ``MARGIN`` px larger
+Wall and sky pixels are shaded column by column into colour-table indices (int16); floor
+pixels are shaded afterwards row by row (a row of floor has one depth, so that loop has no
+branch and LLVM vectorises it, gathers included), as the colours are written into the canvas. Canvas frame: the level camera's image ``MARGIN`` px larger
 on every side, row 0 at the top; world metres, 1 map px = 1 m. ``cache=True``: compiled once per machine into ``__pycache__`` beside this file
 (or ``NUMBA_CACHE_DIR``); later imports load the machine code. ``error_model="numpy"``: no
 division here can be by zero (every divisor is a positive length or depth), so the checks that
@@ -59,6 +60,8 @@ MIN_SKIP = 8
 _FAST = {"nnan", "nsz"}
 _F0 = np.float32(0.0)
 _F2 = np.float32(2.0)
+#: colour index of a floor pixel before step 3 shades it (colour-table rows are >= 0)
+FLOOR = -1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -152,7 +155,7 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
             texels each, ``scale`` texels per metre), per-sample level and colour-table offsets.
         sand: ``(tex, n, scale, lvl, off, base, fringe, fringe_w, fringe_scale)``: floor
             texture levels, per-row level and colour-table offsets, screen-space brightness
-            (cw, jh) (column-major, as the kernel walks), and the darkening next to walls
+            (jh, cw) (row-major, as step 3 walks), and the darkening next to walls
             (``_bilinear`` quads, fringe_w cells wide, fringe_scale cells per metre).
         grid: ``(on, intensity, half_width, sx, cy, fh)``: draw the 1 m floor grid, the lines'
             sand intensity and half width (m), and for the pixel footprints ``|sin yaw| / f``,
@@ -177,6 +180,8 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
     hits = np.empty(ch, np.int32)  # per bottom-up row: its first sample (n = none: sky)
     floor = np.zeros(n + 1, np.bool_)  # per sample marched in this column: its cell is floor
     colour = np.empty((ch, canvas.shape[1]), np.int16)  # [row, column]: colour-table row (< 2^15)
+    floor_lo = np.full(jh, canvas.shape[1], np.int64)  # per bottom-up floor row: its floor columns
+    floor_hi = np.zeros(jh, np.int64)  # ... floor_lo <= col < floor_hi (a superset)
     for col in range(col_lo, col_hi):
         a, b = A[col], B[col]
         j_lo, j_hi = row_lo[col], row_hi[col]
@@ -238,21 +243,11 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
                         + np.int32(min(max(wx * fine, _F0), last_cell)))
                 s_hit = shade[cell]
                 along = np.int32((wx * ALONG_X + wy * ALONG_Y) * rock_scale) & rock_mask
-            if on_floor:  # at its analytic depth
+            if on_floor:  # shaded row by row in step 3, at its analytic depth
                 depth = zg[j]
-                gx = depth * a + cam_x
-                gy = depth * b + cam_y
-                ti = ((np.int32(gy * sand_scale) & sand_mask) * sand_n
-                      + (np.int32(gx * sand_scale) & sand_mask) + sand_lvl[j])
-                val = np.float32(sand_tex[ti]) * sand_base[col, j]
-                val *= _bilinear(fringe, fringe_w, fringe_scale, gx, gy)
-                if grid_on:
-                    zz = depth * depth / grid_fh  # m per px across rows, over |A| or |B|
-                    half_x = (depth * grid_sx + abs(a) * zz + np.float32(1e-4)) * np.float32(0.5)
-                    half_y = (depth * grid_cy + abs(b) * zz + np.float32(1e-4)) * np.float32(0.5)
-                    cover = max(_line_cover(gx, half_x, grid_half), _line_cover(gy, half_y, grid_half))
-                    val += cover * (grid_intensity - val)
-                idx = np.int32(min(max(val, _F0), MAX_INTENSITY)) + sand_off[j]
+                idx = FLOOR
+                floor_lo[j] = min(floor_lo[j], col)
+                floor_hi[j] = max(floor_hi[j], col + 1)
             elif sky:
                 depth = np.float32(np.inf)
                 idx = sky_idx[j]
@@ -265,12 +260,91 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
             colour[ch - 1 - j, col] = idx
             if need_depth:
                 zbuf[ch - 1 - j, col] = depth
-    # 3. colours from the table, row by row (contiguous reads and writes)
+    # 3. the floor, row by row: one analytic depth per row, so the loop over its columns has no
+    # branch and compiles to SIMD (gathers); then the colours from the table, row by row
+    shade_row = np.empty(canvas.shape[1], np.int16)
     for row in range(ch):
         j = ch - 1 - row
+        if j < jh and floor_lo[j] < floor_hi[j]:
+            depth = zg[j]
+            lvl_j, off_j = sand_lvl[j], sand_off[j]
+            zz = depth * depth / grid_fh  # m per px across rows, over |A| or |B|
+            hx0 = depth * grid_sx
+            hy0 = depth * grid_cy
+            for col in range(floor_lo[j], floor_hi[j]):
+                a, b = A[col], B[col]
+                gx = depth * a + cam_x
+                gy = depth * b + cam_y
+                ti = ((np.int32(gy * sand_scale) & sand_mask) * sand_n
+                      + (np.int32(gx * sand_scale) & sand_mask) + lvl_j)
+                val = np.float32(sand_tex[ti]) * sand_base[j, col]
+                val *= _bilinear(fringe, fringe_w, fringe_scale, gx, gy)
+                if grid_on:
+                    half_x = (hx0 + abs(a) * zz + np.float32(1e-4)) * np.float32(0.5)
+                    half_y = (hy0 + abs(b) * zz + np.float32(1e-4)) * np.float32(0.5)
+                    cover = max(_line_cover(gx, half_x, grid_half), _line_cover(gy, half_y, grid_half))
+                    val += cover * (grid_intensity - val)
+                shade_row[col] = np.int16(np.int32(min(max(val, _F0), MAX_INTENSITY)) + off_j)
         for col in range(col_lo, col_hi):
             if row_lo[col] <= j < row_hi[col]:
-                rgb = lut[colour[row, col]]  # one load: 0x00BBGGRR
+                idx = colour[row, col]
+                if idx == FLOOR:
+                    idx = shade_row[col]
+                rgb = lut[idx]  # one load: 0x00BBGGRR
                 canvas[row, col, 0] = rgb & 0xFF
                 canvas[row, col, 1] = (rgb >> 8) & 0xFF
                 canvas[row, col, 2] = rgb >> 16
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def draw_sample_patch(canvas: np.ndarray, zbuf: np.ndarray, u_lo: int, u_hi: int, v_lo: int, v_hi: int,
+                      u0: float, v0: float, ru: float, rv: float, depth: np.float32, phase: float,
+                      gold: np.ndarray, outline: np.ndarray) -> None:
+    """Draw one gold sample into the canvas pixels ``u_lo..u_hi`` x ``v_lo..v_hi`` (inclusive,
+    inside the canvas), depth-tested against ``zbuf`` (m; the sample is at optical ``depth``).
+
+    The sample's image is an ellipse centred at (u0, v0) (px) with radii (ru, rv) (px), its
+    outline lumpy (``phase``: 3- and 5-lobed ripples, rad), lit from above; a dark ring one
+    pixel wide (``outline``, blended 60 %) when both radii are >= 2 px; a sample smaller than a
+    pixel paints the pixel holding its centre. ``gold``, ``outline``: RGB (float64). The pixels
+    drawn take ``depth``. Float64 maths, as the NumPy version this replaced (``Renderer._draw_sample``
+    before issue #17: it made a dozen temporary arrays per sample).
+    """
+    su, sv = max(ru, 0.5), max(rv, 0.5)
+    rmin = min(ru, rv)
+    ring_out = 1.0 + 1.0 / max(rmin, 0.5)
+    with_ring = rmin >= 2.0
+    nv, nu = v_hi - v_lo + 1, u_hi - u_lo + 1
+    kind = np.zeros((nv, nu), np.uint8)  # 1: body, 2: ring
+    any_body = False
+    for r in range(nv):
+        dv = (v_lo + r - v0) / sv
+        for c in range(nu):
+            if not zbuf[v_lo + r, u_lo + c] > depth:
+                continue
+            du = (u_lo + c - u0) / su
+            th = np.arctan2(dv, du)
+            rn = np.hypot(du, dv) / (1.0 + 0.10 * np.sin(3 * th + phase) + 0.06 * np.sin(5 * th + 2 * phase))
+            if rn <= 1.0:
+                kind[r, c] = 1
+                any_body = True
+            elif with_ring and rn <= ring_out:
+                kind[r, c] = 2
+    if not any_body:  # smaller than a pixel: paint the pixel containing the centre
+        iu, iv = np.int64(np.round(u0)), np.int64(np.round(v0))
+        if 0 <= iv < canvas.shape[0] and 0 <= iu < canvas.shape[1] and zbuf[iv, iu] > depth:
+            for k in range(3):
+                canvas[iv, iu, k] = np.uint8(gold[k])
+        return
+    for r in range(nv):
+        dv = (v_lo + r - v0) / sv
+        for c in range(nu):
+            if kind[r, c] == 2:
+                for k in range(3):
+                    canvas[v_lo + r, u_lo + c, k] = np.uint8(0.4 * canvas[v_lo + r, u_lo + c, k] + 0.6 * outline[k])
+            elif kind[r, c] == 1:
+                du = (u_lo + c - u0) / su
+                light = min(max(1.05 - 0.25 * dv - 0.08 * du, 0.8), 1.25)
+                for k in range(3):
+                    canvas[v_lo + r, u_lo + c, k] = np.uint8(min(max(gold[k] * light, 0.0), 255.0))
+                zbuf[v_lo + r, u_lo + c] = depth

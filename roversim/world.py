@@ -69,9 +69,16 @@ def _largest_component(mask: np.ndarray) -> np.ndarray:
     return lab == best
 
 
-def _edt(mask: np.ndarray) -> np.ndarray:
-    """Euclidean distance (m, cell centres) from each True cell to the nearest False cell."""
-    return cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+def edt(mask: np.ndarray) -> np.ndarray:
+    """Euclidean distance (cells, between cell centres) from each True cell to the nearest
+    False cell; 0 on False cells. float32.
+
+    SciPy's exact transform, not OpenCV's ``DIST_MASK_PRECISE``: that one (OpenCV 5.1) returns
+    values that differ in the last bit from one call to the next on the same input (half of
+    the calls, ~700 cells of Udacity's map), which made worlds, and so lock-step missions,
+    differ between runs.
+    """
+    return ndimage.distance_transform_edt(mask).astype(np.float32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,7 +177,7 @@ class World:
         s = self.SIZE * fine
         nav = cv2.resize(self.nav.astype(np.float32), (s, s), interpolation=cv2.INTER_NEAREST)
         nav = cv2.GaussianBlur(nav, (0, 0), smooth * fine) > 0.5
-        d_floor = cv2.distanceTransform((~nav).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / fine
+        d_floor = edt(~nav) / fine
         rocks = cv2.resize(self.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
         grown = d_floor <= grow
         if wall_core > 0:
@@ -183,8 +190,7 @@ class World:
             half = wall_core / 2
             skeleton = skeletonize(~nav) & (d_floor >= half) & (d_floor <= grow + half)
             if skeleton.any():
-                near = cv2.distanceTransform((~skeleton).astype(np.uint8), cv2.DIST_L2,
-                                             cv2.DIST_MASK_PRECISE) / fine
+                near = edt(~skeleton) / fine
                 grown &= near > half
         nav |= grown & ~rocks
         spots = np.zeros((s, s), np.uint8)
@@ -362,7 +368,7 @@ class World:
     @classmethod
     def _pick_start(cls, nav: np.ndarray, centre: tuple[float, float]) -> tuple[float, float]:
         """The most open navigable cell within 12 m of ``centre`` (cell centre, metres)."""
-        clear = _edt(nav)
+        clear = edt(nav)
         ys, xs = np.mgrid[0:cls.SIZE, 0:cls.SIZE]
         near = (xs + 0.5 - centre[0]) ** 2 + (ys + 0.5 - centre[1]) ** 2 <= 12.0 ** 2
         score = np.where(nav & near, clear, -1.0)
@@ -383,7 +389,7 @@ class World:
         """
         s = cls.SIZE
         boulders = np.zeros((s, s), bool)
-        clear = _edt(nav)
+        clear = edt(nav)
         ys, xs = np.mgrid[0:s, 0:s]
         far_from_start = (xs + 0.5 - start[0]) ** 2 + (ys + 0.5 - start[1]) ** 2 > 5.0 ** 2
         foot = np.argwhere(nav & far_from_start & (clear >= 1.5) & (clear <= 3.0))
@@ -439,7 +445,7 @@ class World:
         each in BOULDER_HEIGHT."""
         s = cls.SIZE
         floor = nav | boulders
-        e = np.maximum(_edt(~floor) - 0.5, 0.0)  # distance of wall cells from the floor edge
+        e = np.maximum(edt(~floor) - 0.5, 0.0)  # distance of wall cells from the floor edge
         cap = cls.WALL_CAP[0] + cls.WALL_CAP[1] * _smooth_noise(rng, (s, s), 12.0)
         cap = np.clip(cap, *cls.WALL_CAP_RANGE)
         rise = cls.WALL_RISE * np.exp(0.3 * _smooth_noise(rng, (s, s), 6.0))
@@ -448,7 +454,7 @@ class World:
         h = np.clip(h, cls.WALL_MIN_HEIGHT, cls.WALL_CAP_RANGE[1])
         n, lab, _ = _components(boulders, 8)
         bh = rng.uniform(*cls.BOULDER_HEIGHT, n + 1)
-        dome = np.sqrt(np.clip(_edt(boulders) / 1.5, 0.45, 1.0))  # rounded: lower at the rim
+        dome = np.sqrt(np.clip(edt(boulders) / 1.5, 0.45, 1.0))  # rounded: lower at the rim
         h = np.where(boulders, bh[lab] * dome, h)
         return np.where(nav, 0.0, h).astype(np.float32)
 

@@ -323,3 +323,53 @@ def test_tilted_frames_read_only_rendered_pixels() -> None:
                                     borderMode=cv2.BORDER_REPLICATE) for img in (full, bounded)]
         assert np.array_equal(warp[0], warp[1]), (pitch, roll)
         assert np.array_equal(r.render(x, y, 140.0, pitch, roll), warp[0])
+
+
+def _draw_sample_numpy(canvas: np.ndarray, zbuf: np.ndarray, u_lo: int, u_hi: int, v_lo: int, v_hi: int,
+                       u0: float, v0: float, ru: float, rv: float, fwd: float, ph: float) -> None:
+    """The NumPy drawing ``Renderer._draw_sample`` did before ``raymarch.draw_sample_patch``."""
+    uu, vv = np.meshgrid(np.arange(u_lo, u_hi + 1), np.arange(v_lo, v_hi + 1))
+    du, dv = (uu - u0) / max(ru, 0.5), (vv - v0) / max(rv, 0.5)
+    th = np.arctan2(dv, du)
+    rn = np.hypot(du, dv) / (1.0 + 0.10 * np.sin(3 * th + ph) + 0.06 * np.sin(5 * th + 2 * ph))
+    visible = zbuf[v_lo:v_hi + 1, u_lo:u_hi + 1] > fwd
+    body = (rn <= 1.0) & visible
+    ring = (rn > 1.0) & (rn <= 1.0 + 1.0 / max(min(ru, rv), 0.5)) & visible & (min(ru, rv) >= 2.0)
+    patch = canvas[v_lo:v_hi + 1, u_lo:u_hi + 1]
+    if not body.any():
+        iu, iv = int(round(u0)), int(round(v0))
+        if 0 <= iv < canvas.shape[0] and 0 <= iu < canvas.shape[1] and zbuf[iv, iu] > fwd:
+            canvas[iv, iu] = np.array(Renderer.GOLD_RGB, np.uint8)
+        return
+    light = np.clip(1.05 - 0.25 * dv - 0.08 * du, 0.8, 1.25)[..., None]
+    gold = np.clip(np.array(Renderer.GOLD_RGB) * light, 0, 255).astype(np.uint8)
+    patch[ring] = (0.4 * patch[ring] + 0.6 * np.array(Renderer.OUTLINE_RGB)).astype(np.uint8)
+    patch[body] = gold[body]
+    zbuf[v_lo:v_hi + 1, u_lo:u_hi + 1][body] = fwd
+
+
+def test_sample_kernel_matches_the_numpy_drawing() -> None:
+    """Gold samples from sub-pixel to close-up, half hidden behind walls, at the canvas edges:
+    the compiled drawing gives the NumPy drawing's pixels and depths exactly."""
+    world = World.default()
+    r = Renderer(world)
+    rng = np.random.default_rng(7)
+    ys, xs = np.nonzero(world.nav)
+    drawn = 0
+    for _ in range(150):
+        i = rng.integers(len(xs))
+        x, y, yaw = xs[i] + 0.5, ys[i] + 0.5, float(rng.uniform(0, 360))
+        canvas, z = r._render_level(x, y, yaw, need_depth=True)
+        bare = canvas.copy()
+        cam_xy = r._camera_xy(x, y, yaw)
+        dist, ang = rng.uniform(0.6, 40.0), math.radians(yaw + rng.uniform(-50, 50))
+        sample = (x + dist * math.cos(ang), y + dist * math.sin(ang), float(rng.uniform(0.15, 0.45)))
+        ref_canvas, ref_z = canvas.copy(), z.copy()
+        r._draw_sample(canvas, z, cam_xy, yaw, *sample)
+        patch = r._sample_patch(cam_xy, yaw, *sample)
+        if patch is not None:
+            _draw_sample_numpy(ref_canvas, ref_z, *patch)
+        assert np.array_equal(canvas, ref_canvas), sample
+        assert np.array_equal(z, ref_z), sample
+        drawn += int(not np.array_equal(canvas, bare))
+    assert drawn >= 30  # enough samples were actually drawn for this to test something
