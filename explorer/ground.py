@@ -38,6 +38,8 @@ import numpy as np
 import perception
 from formats.camera import UNITY, CameraModel
 
+from .kernels import ground_hits
+
 
 class GroundProjection:
     """Rover-frame ground points (m) of the top-down pixels, for a given body attitude.
@@ -73,10 +75,9 @@ class GroundProjection:
         cam = self.camera.with_pose(pitch, -roll)  # the camera model's roll > 0 is right side down
         d = self._rays[index] @ cam.rotation()  # R^T applied to row vectors: the level frame
         o = cam.camera_position()
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(d[:, 2] < -1e-9, -o[2] / d[:, 2], np.nan)
-        x, y = o[0] + s * d[:, 0], o[1] + s * d[:, 1]
-        return x, y, np.hypot(x - o[0], y - o[1])
+        # s = -o_z / d_z along each ray down to the ground (NaN at or above the horizon), then
+        # the hit point o + s d and its horizontal distance from the camera, in one pass.
+        return ground_hits(np.ascontiguousarray(d), float(o[0]), float(o[1]), float(o[2]))
 
     def ground(self, pitch: float = 0.0, roll: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, distance) of ``pixels``' ground points for body ``pitch``/``roll`` (deg,

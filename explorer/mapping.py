@@ -51,6 +51,13 @@ import perception
 from supporting_functions import WORLD_SIZE
 
 from .ground import GroundProjection, wrap_degrees
+from .kernels import add_votes, navigable_by, nearest_rock_pixel, write_worldmap
+
+
+def _flat_mask(mask: np.ndarray) -> np.ndarray:
+    """A mask (any shape, 0/1) as a flat contiguous uint8 array (a view when it is one)."""
+    flat = np.ascontiguousarray(mask).reshape(-1)
+    return flat if flat.dtype == np.uint8 else (flat != 0).view(np.uint8)
 
 
 def is_level(pitch: float, roll: float, max_tilt: float) -> bool:
@@ -178,6 +185,9 @@ class EvidenceGrid:
         self.frames_rejected = 0
         self._navigable: np.ndarray | None = None
         self._obstacle: np.ndarray | None = None
+        # working space of ``add_votes``: a frame's per-cell sums (left zero) and touched cells
+        self._scratch = np.zeros((5, size * size))
+        self._touched = np.empty(len(self.projection.pixels), np.int64)
 
     # ------------------------------------------------------------------ updates
     def update(self, pos: tuple[float, float], yaw: float, pitch: float, roll: float,
@@ -197,40 +207,28 @@ class EvidenceGrid:
             return False
         tilt = max(abs(wrap_degrees(pitch)), abs(wrap_degrees(roll)))
         reach = min(self.max_range, self.tilt_range / tilt if tilt > 0 else math.inf)
-        keep = dist <= reach  # NaN (no ground) compares False
-        wx = x + c * gx[keep] - s * gy[keep]
-        wy = y + s * gx[keep] + c * gy[keep]
-        d = dist[keep]
-        pixels = self.projection.pixels[keep]
-        inside = (wx >= 0) & (wx < self.size) & (wy >= 0) & (wy < self.size)
-        if not inside.all():
-            wx, wy, d, pixels = wx[inside], wy[inside], d[inside], pixels[inside]
-        cells = wy.astype(np.int64) * self.size + wx.astype(np.int64)
-        near = d <= self.near_range
-        # Far obstacle pixels are often floor (darker with distance, or hidden behind a wall):
-        # they weigh (obstacle_range / d)^2 beyond obstacle_range. Far navigable pixels are
-        # rarely wrong and weigh 1.
-        n = self.size * self.size
-        shape = (self.size, self.size)
-        self.seen += np.bincount(cells, minlength=n).reshape(shape)
-        self.seen_near += np.bincount(cells[near], minlength=n).reshape(shape)
-        self.seen_close += np.bincount(cells[d <= self.close_range], minlength=n).reshape(shape)
-        nav_px = nav.ravel()[pixels].astype(bool)
-        obs_px = obstacles.ravel()[pixels].astype(bool)
-        obs_weight = np.minimum(1.0, (self.obstacle_range / np.maximum(d[obs_px], 1e-3)) ** 2)
-        self.nav += np.bincount(cells[nav_px], minlength=n).reshape(shape)
-        self.obs += np.bincount(cells[obs_px], weights=obs_weight, minlength=n).reshape(shape)
+        # Per ground point within ``reach`` m (NaN: no ground) that lands on the map, its cell
+        # gets +1 seen (+1 seen_near, seen_close within near_range, close_range m), +1
+        # navigable when the pixel is, and an obstacle pixel's weight: far obstacle pixels are
+        # often floor (darker with distance, or hidden behind a wall), so they weigh
+        # (obstacle_range / d)^2 beyond obstacle_range; far navigable pixels are rarely wrong
+        # and weigh 1. (The votes of a frame are summed per cell, then added to the grid.)
+        add_votes(gx, gy, dist, self.projection.pixels, _flat_mask(nav), _flat_mask(obstacles),
+                  x, y, c, s, float(reach), self.size, float(self.near_range),
+                  float(self.close_range), float(self.obstacle_range),
+                  self.seen, self.seen_near, self.seen_close, self.nav, self.obs,
+                  self._scratch, self._touched)
         self.frames_used += 1
         self._navigable = self._obstacle = None
         return True
 
     def _add_rock(self, x: float, y: float, c: float, s: float, gx: np.ndarray, gy: np.ndarray,
                   dist: np.ndarray, rock: np.ndarray, tick: int) -> None:
-        in_zone = rock.ravel()[self.projection.pixels].astype(bool) & (dist <= self.rock_range)
-        if int(np.count_nonzero(in_zone)) < self.rock_min_pixels:
+        # the rock pixels within rock_range m: how many, and the first of the nearest
+        count, i = nearest_rock_pixel(_flat_mask(rock), self.projection.pixels, dist,
+                                      float(self.rock_range))
+        if count < self.rock_min_pixels or i < 0:
             return
-        idx = np.flatnonzero(in_zone)
-        i = idx[int(np.argmin(dist[idx]))]
         # The nearest pixel is the rock's foot; its centre is a little farther (~0.08 m).
         d = float(dist[i])
         k = (d + 0.08) / d if d > 0 else 1.0
@@ -250,7 +248,7 @@ class EvidenceGrid:
 
     def _navigable_by(self, ratio: float) -> np.ndarray:
         """Cells with ``min_pixels`` navigable votes or more, at least ``ratio`` of all votes."""
-        return (self.nav >= self.min_pixels) & (self.nav >= ratio * (self.nav + self.obs))
+        return navigable_by(self.nav, self.obs, float(self.min_pixels), float(ratio))
 
     @property
     def obstacle(self) -> np.ndarray:
@@ -273,10 +271,7 @@ class EvidenceGrid:
         obstacle / rock / navigable cells (navigable by ``map_ratio``), 0 elsewhere (scored by
         ``supporting_functions.map_statistics``, drawn by ``map_view``).
         """
-        mapped = self._navigable_by(self.map_ratio)
-        worldmap[:, :, 0] = ((self.obs >= self.min_pixels) & ~mapped) * np.float32(255)
-        worldmap[:, :, 2] = mapped * np.float32(255)
-        worldmap[:, :, 1] = 0
+        write_worldmap(self.nav, self.obs, float(self.min_pixels), float(self.map_ratio), worldmap)
         for rock in self.rocks.rocks:
             if rock.sightings >= 2 and rock.state != "abandoned":
                 cx = min(max(int(rock.x), 0), self.size - 1)

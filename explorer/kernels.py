@@ -1,0 +1,170 @@
+"""Compiled (numba) kernels for the explorer's per-frame hot spots (issue #17).
+
+Each kernel replaces a chain of NumPy calls of ``explorer.mapping`` / ``explorer.ground`` /
+``explorer.planning`` and gives *exactly* their result, in the style of ``compiled.kernels``:
+the same IEEE float64 / float32 operations on the same operands in the same order (numba
+without ``fastmath``), float32 where NumPy computes in float32 (a Python float meeting a
+float32 array is cast to float32 first, NEP 50), the same truncation toward zero.
+``tests/test_explorer_kernels.py`` checks each against the NumPy formula it replaces.
+
+Compiled on first call and cached on disk (``compiled.kernels.compiled``).
+
+Frames and units: world cells (x, y), 1 cell = 1 m, arrays ``[y, x]``; rover frame x forward,
+y left (m) from the logged position; yaw as ``cos``/``sin`` of the world heading.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from compiled.kernels import compiled
+
+
+@compiled()
+def ground_hits(d, o_x, o_y, o_z):
+    """Where the rays ``d`` (N, 3) float64, in the rover's level frame (x forward, y left,
+    z up), from the camera centre ``(o_x, o_y, o_z)`` m meet the flat ground z = 0.
+
+    Returns (x, y, dist) float64 (N,): the hit point (m, x forward, y left of the logged
+    position) and its horizontal distance from the camera (m); NaN for rays at or above the
+    horizon (``d_z >= -1e-9``). NumPy's ``s = where(d_z < -1e-9, -o_z / d_z, nan)``,
+    ``x = o_x + s * d_x``, ``y = o_y + s * d_y``, ``hypot(x - o_x, y - o_y)``.
+    """
+    n = d.shape[0]
+    xs = np.empty(n)
+    ys = np.empty(n)
+    dist = np.empty(n)
+    for i in range(n):
+        dz = d[i, 2]
+        if dz < -1e-9:
+            s = -o_z / dz
+            x = o_x + s * d[i, 0]
+            y = o_y + s * d[i, 1]
+            xs[i] = x
+            ys[i] = y
+            dist[i] = math.hypot(x - o_x, y - o_y)
+        else:
+            xs[i] = np.nan
+            ys[i] = np.nan
+            dist[i] = np.nan
+    return xs, ys, dist
+
+
+@compiled()
+def nearest_rock_pixel(rock, pixels, dist, rock_range):
+    """(count, index) of the ground points ``i`` whose top-down pixel ``pixels[i]`` is in the
+    flat rock mask ``rock`` (nonzero) and whose distance ``dist[i]`` (m) is at most
+    ``rock_range``: how many there are and the first of the nearest (-1 when none), as
+    ``np.count_nonzero(in_zone)`` and ``idx[argmin(dist[idx])]``."""
+    count = 0
+    best = -1
+    for i in range(pixels.size):
+        d = dist[i]
+        if rock[pixels[i]] != 0 and d <= rock_range:
+            if count == 0 or d < dist[best]:
+                best = i
+            count += 1
+    return count, best
+
+
+@compiled()
+def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
+              near_range, close_range, obstacle_range,
+              seen, seen_near, seen_close, nav_votes, obs_votes, scratch, touched):
+    """One frame's votes into the evidence grid, in place (``EvidenceGrid.update``).
+
+    Ground points ``gx``, ``gy`` (m, rover frame, x forward, y left), ``dist`` (m from the
+    camera) of the top-down pixels ``pixels`` (flat indices into the masks ``nav`` and
+    ``obstacles``, flat uint8, nonzero = in the mask); rover at world (``x``, ``y``) m with
+    heading ``c`` = cos(yaw), ``s`` = sin(yaw). A point votes when ``dist <= reach`` (NaN
+    never) and its world point x + c gx - s gy, y + s gx + c gy lies on the ``size`` x
+    ``size`` map: +1 ``seen``, +1 ``seen_near`` within ``near_range`` m, +1 ``seen_close``
+    within ``close_range`` m, +1 ``nav_votes`` when navigable, and when an obstacle
+    ``obs_votes`` + min(1, (obstacle_range / max(dist, 1e-3))^2).
+
+    As NumPy's ``grid += np.bincount(cells, weights, minlength)``: each cell's votes of the
+    frame are summed in float64 in pixel order (``scratch``, (5, size * size) float64, all
+    zero, left zero), then added once to the float32 grids (``float32(float64(grid) +
+    sum)``). ``touched`` (int64, at least ``pixels.size`` long) is working space. The grids
+    are (size, size) float32 ``[y, x]``. Returns the number of voting pixels.
+    """
+    n_touched = 0
+    voters = 0
+    for i in range(pixels.size):
+        d = dist[i]
+        if not d <= reach:
+            continue
+        wx = x + c * gx[i] - s * gy[i]
+        wy = y + s * gx[i] + c * gy[i]
+        if not (wx >= 0 and wx < size and wy >= 0 and wy < size):
+            continue
+        cell = np.int64(wy) * size + np.int64(wx)
+        voters += 1
+        if scratch[0, cell] == 0.0:
+            touched[n_touched] = cell
+            n_touched += 1
+        scratch[0, cell] += 1.0
+        if d <= near_range:
+            scratch[1, cell] += 1.0
+        if d <= close_range:
+            scratch[2, cell] += 1.0
+        p = pixels[i]
+        if nav[p] != 0:
+            scratch[3, cell] += 1.0
+        if obstacles[p] != 0:
+            q = obstacle_range / max(d, 1e-3)
+            scratch[4, cell] += min(1.0, q * q)
+    for k in range(n_touched):
+        cell = touched[k]
+        cy = cell // size
+        cx = cell - cy * size
+        seen[cy, cx] = np.float32(np.float64(seen[cy, cx]) + scratch[0, cell])
+        seen_near[cy, cx] = np.float32(np.float64(seen_near[cy, cx]) + scratch[1, cell])
+        seen_close[cy, cx] = np.float32(np.float64(seen_close[cy, cx]) + scratch[2, cell])
+        nav_votes[cy, cx] = np.float32(np.float64(nav_votes[cy, cx]) + scratch[3, cell])
+        obs_votes[cy, cx] = np.float32(np.float64(obs_votes[cy, cx]) + scratch[4, cell])
+        for j in range(5):
+            scratch[j, cell] = 0.0
+    return voters
+
+
+@compiled(inline="always")
+def _navigable(nav, obs, min_pixels, ratio):
+    """The evidence grid's navigable rule on one cell, in float32 as NumPy computes it:
+    ``nav >= min_pixels and nav >= ratio * (nav + obs)`` (``min_pixels`` and ``ratio``
+    float32)."""
+    return nav >= min_pixels and nav >= ratio * (nav + obs)
+
+
+@compiled()
+def navigable_by(nav_votes, obs_votes, min_pixels, ratio):
+    """bool ``[y, x]``: ``EvidenceGrid._navigable_by(ratio)`` of the float32 vote grids
+    (``min_pixels`` and ``ratio`` rounded to float32, as NumPy does with Python floats)."""
+    m = np.float32(min_pixels)
+    r = np.float32(ratio)
+    out = np.empty(nav_votes.shape, np.bool_)
+    for iy in range(nav_votes.shape[0]):
+        for ix in range(nav_votes.shape[1]):
+            out[iy, ix] = _navigable(nav_votes[iy, ix], obs_votes[iy, ix], m, r)
+    return out
+
+
+@compiled()
+def write_worldmap(nav_votes, obs_votes, min_pixels, ratio, worldmap):
+    """The world map's channels from the vote grids, in place (``EvidenceGrid.write_worldmap``
+    without the rocks): ``worldmap[y, x]`` (float32) = (255 if obstacle, 0, 255 if navigable)
+    with navigable by ``ratio`` and obstacle = ``obs >= min_pixels`` and not navigable."""
+    m = np.float32(min_pixels)
+    r = np.float32(ratio)
+    full = np.float32(255.0)
+    zero = np.float32(0.0)
+    for iy in range(nav_votes.shape[0]):
+        for ix in range(nav_votes.shape[1]):
+            nv = nav_votes[iy, ix]
+            ov = obs_votes[iy, ix]
+            mapped = _navigable(nv, ov, m, r)
+            worldmap[iy, ix, 0] = full if (ov >= m and not mapped) else zero
+            worldmap[iy, ix, 1] = zero
+            worldmap[iy, ix, 2] = full if mapped else zero
+
