@@ -582,17 +582,18 @@ class ExplorerAutopilot(RoverAutopilot):
                 self.mode = "explore"
 
         known = self.grid.known()
-        cells = frontier_cells(grid.free, known) & ~self.exhausted
+        cells = frontier_cells(grid.free, known, grid.window) & ~self.exhausted
         fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
                                    min_size=self.min_frontier, unknown=~known,
-                                   behind_radius=self.behind_radius, min_behind=self.stale_area)
+                                   behind_radius=self.behind_radius, min_behind=self.stale_area,
+                                   window=grid.window)
         if self._exploring_stale(tick, fronts):
             self.frontiers_exhausted = True
             self._go_home(f"all samples collected, map unchanged for {self.stale_after:.0f} s")
             self._plan(tick, pose)
             return
         self.frontiers_left = len(fronts)
-        if not fronts and self._has_frontier(cells) and self.unreachable_plans < self.unreachable_patience:
+        if not fronts and self._has_frontier(cells, grid.window) and self.unreachable_plans < self.unreachable_patience:
             # Frontiers exist but none is reachable from here: often a tight spot (against a
             # wall, beside a rock); back off a little and try again before concluding.
             self.unreachable_plans += 1
@@ -615,7 +616,7 @@ class ExplorerAutopilot(RoverAutopilot):
                 # not looked at from close (a nook, behind a boulder), or behind a frontier too
                 # small to explore for the map (a pocket off a corridor). Visit those next.
                 fronts = frontier_clusters(self._search_cells(grid) | cells, costs, pose=pose,
-                                           turn_weight=self.turn_weight)
+                                           turn_weight=self.turn_weight, window=grid.window)
                 if fronts and not self.searching:
                     log.info("%s: map explored at %.1f s, %d sample(s) missing: searching the "
                              "wall feet", self.name, self.sim_time, self.rover.sample_count)
@@ -674,14 +675,23 @@ class ExplorerAutopilot(RoverAutopilot):
 
     def _search_cells(self, grid) -> np.ndarray:
         """Free cells next to a wall foot (a non-free cell beside a free one) that no level frame
-        has shown from within ``EvidenceGrid.close_range`` m yet, excluding cells given up."""
-        foot = ~grid.free & ndimage.binary_dilation(grid.free, structure=EIGHT) & \
-            (self.grid.seen_close < self.search_seen)
-        return grid.free & ndimage.binary_dilation(foot, structure=EIGHT) & ~self.exhausted
+        has shown from within ``EvidenceGrid.close_range`` m yet, excluding cells given up.
+        Worked on ``grid.window``, which holds the free cells and their neighbours."""
+        out = np.zeros(grid.free.shape, bool)
+        if grid.window is None:  # nothing free
+            return out
+        w = grid.window
+        free = grid.free[w]
+        foot = ~free & ndimage.binary_dilation(free, structure=EIGHT) & \
+            (self.grid.seen_close[w] < self.search_seen)
+        out[w] = free & ndimage.binary_dilation(foot, structure=EIGHT) & ~self.exhausted[w]
+        return out
 
-    def _has_frontier(self, cells: np.ndarray) -> bool:
+    def _has_frontier(self, cells: np.ndarray, window: tuple[slice, slice] | None = None) -> bool:
         """Whether ``cells`` hold a frontier cluster worth a trip (``min_frontier`` cells or
-        more), reachable or not."""
+        more), reachable or not; ``window`` holds all of them (``CostGrid.window``)."""
+        if window is not None:
+            cells = cells[window]
         if not cells.any():
             return False
         labels, n = ndimage.label(cells, structure=EIGHT)

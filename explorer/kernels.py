@@ -168,3 +168,43 @@ def write_worldmap(nav_votes, obs_votes, min_pixels, ratio, worldmap):
             worldmap[iy, ix, 1] = zero
             worldmap[iy, ix, 2] = full if mapped else zero
 
+
+@compiled()
+def unknown_reached(cell_ys, cell_xs, unknown, steps):
+    """Cells of ``unknown`` (bool ``[y, x]``) reached from the cells (``cell_ys``,
+    ``cell_xs``) (int, in the array, each once) in at most ``steps`` (>= 1) 8-connected steps
+    through ``unknown`` cells, the start cells counted when unknown: breadth-first, one level
+    per step. Equals ``count_nonzero`` of ``binary_dilation(seed, EIGHT) & unknown`` followed
+    by ``steps - 1`` iterations of ``binary_dilation(..., EIGHT, mask=unknown)``."""
+    h, w = unknown.shape
+    visited = np.zeros((h, w), np.bool_)
+    queue_y = np.empty(h * w, np.int64)
+    queue_x = np.empty(h * w, np.int64)
+    tail = 0
+    count = 0
+    for k in range(cell_ys.size):
+        cy, cx = cell_ys[k], cell_xs[k]
+        if not visited[cy, cx]:
+            visited[cy, cx] = True
+            queue_y[tail] = cy
+            queue_x[tail] = cx
+            tail += 1
+            if unknown[cy, cx]:
+                count += 1
+    head = 0
+    for _ in range(steps):
+        level_end = tail
+        while head < level_end:
+            cy, cx = queue_y[head], queue_x[head]
+            head += 1
+            for ny in range(max(cy - 1, 0), min(cy + 2, h)):
+                for nx in range(max(cx - 1, 0), min(cx + 2, w)):
+                    if unknown[ny, nx] and not visited[ny, nx]:
+                        visited[ny, nx] = True
+                        queue_y[tail] = ny
+                        queue_x[tail] = nx
+                        tail += 1
+                        count += 1
+        if head == tail:
+            break
+    return count

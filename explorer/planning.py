@@ -39,16 +39,38 @@ import numpy as np
 from scipy import ndimage
 from skimage.graph import MCP_Geometric
 
+from .kernels import unknown_reached
+
 EIGHT = np.ones((3, 3), bool)
 
 
 @dataclasses.dataclass
 class CostGrid:
-    """Free cells, their clearance (m) and the travel cost per metre (``inf`` = impassable)."""
+    """Free cells, their clearance (m) and the travel cost per metre (``inf`` = impassable).
+
+    ``window`` (rows, columns slices, or None when no cell is free) holds every free cell with
+    a border of one cell (clipped to the map): outside it the clearance is 0 and the cost
+    ``inf``, so the distance transform, the shortest paths and the frontier search are worked
+    on it alone (the map is mostly unknown, and only free cells count)."""
 
     free: np.ndarray
     clearance: np.ndarray
     cost: np.ndarray
+    window: tuple[slice, slice] | None = None
+
+
+def free_window(free: np.ndarray) -> tuple[slice, slice] | None:
+    """The bounding box of the True cells of ``free`` (bool ``[y, x]``) grown by one cell on
+    each side and clipped to the array, as (rows, columns) slices; None when there are none.
+
+    Every cell of its border ring inside the array is False, so the nearest False cell of any
+    True cell (or of any cell's 3 x 3 neighbourhood) lies in the window."""
+    rows = np.flatnonzero(free.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(free.any(axis=0))
+    return (slice(max(int(rows[0]) - 1, 0), int(rows[-1]) + 2),
+            slice(max(int(cols[0]) - 1, 0), int(cols[-1]) + 2))
 
 
 def cost_grid(navigable: np.ndarray, blocked: np.ndarray | None = None,
@@ -64,17 +86,30 @@ def cost_grid(navigable: np.ndarray, blocked: np.ndarray | None = None,
         fx, fy = force_free
         if 0 <= fy < free.shape[0] and 0 <= fx < free.shape[1]:
             free[fy, fx] = True
-    clearance = ndimage.distance_transform_edt(free)
-    shortfall = np.maximum(0.0, safe_clearance - clearance)
-    cost = np.where(free, 1.0 + clearance_weight * shortfall ** 2, np.inf)
-    return CostGrid(free, clearance, cost)
+    clearance = np.zeros(free.shape)
+    cost = np.full(free.shape, np.inf)
+    window = free_window(free)
+    if window is not None:  # the same values as over the whole map (see ``free_window``)
+        inside = free[window]
+        clearance[window] = ndimage.distance_transform_edt(inside)
+        shortfall = np.maximum(0.0, safe_clearance - clearance[window])
+        cost[window] = np.where(inside, 1.0 + clearance_weight * shortfall ** 2, np.inf)
+    return CostGrid(free, clearance, cost, window)
 
 
-def frontier_cells(free: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """bool ``[y, x]``: free cells with an unknown 8-neighbour (cells off the map are known)."""
-    unknown = ~known
+def frontier_cells(free: np.ndarray, known: np.ndarray,
+                   window: tuple[slice, slice] | None = None) -> np.ndarray:
+    """bool ``[y, x]``: free cells with an unknown 8-neighbour (cells off the map are known).
+
+    ``window`` (``CostGrid.window``): worked there only, where all the free cells and their
+    neighbours are."""
+    if window is None:
+        window = (slice(None), slice(None))
+    out = np.zeros(free.shape, bool)
+    unknown = ~known[window]
     near_unknown = ndimage.binary_dilation(unknown, structure=EIGHT, border_value=0)
-    return free & near_unknown
+    out[window] = free[window] & near_unknown
+    return out
 
 
 @dataclasses.dataclass
@@ -96,7 +131,8 @@ def frontier_clusters(frontier: np.ndarray, costs: np.ndarray, gain_weight: floa
                       gain_cap: int = 30, exhausted: np.ndarray | None = None,
                       min_size: int = 1, pose: tuple[float, float, float] | None = None,
                       turn_weight: float = 0.0, unknown: np.ndarray | None = None,
-                      behind_radius: float = 6.0, min_behind: int | None = None) -> list[Frontier]:
+                      behind_radius: float = 6.0, min_behind: int | None = None,
+                      window: tuple[slice, slice] | None = None) -> list[Frontier]:
     """Reachable frontier clusters, best first.
 
     ``costs`` is the cumulative path cost from the rover (``inf`` = unreachable);
@@ -106,15 +142,19 @@ def frontier_clusters(frontier: np.ndarray, costs: np.ndarray, gain_weight: floa
     With ``unknown`` (bool ``[y, x]``, cells not yet covered) each cluster's ``behind`` is the
     unknown area behind it within ``behind_radius`` m (``unknown_behind``), and a cluster
     smaller than ``min_size`` is still offered when ``min_behind`` or more unknown cells lie
-    behind it (a narrow corridor mouth).
+    behind it (a narrow corridor mouth). ``window`` (rows, columns slices, e.g.
+    ``CostGrid.window``) holds every frontier cell: the clusters are searched there only (the
+    same clusters, numbered in the same raster order).
     """
     if exhausted is not None:
         frontier = frontier & ~exhausted
-    labels, n = ndimage.label(frontier, structure=EIGHT)
+    y0, x0 = (0, 0) if window is None else (window[0].start, window[1].start)
+    labels, n = ndimage.label(frontier if window is None else frontier[window], structure=EIGHT)
     if n == 0:
         return []
     ys, xs = np.nonzero(labels)
     lab = labels[ys, xs]
+    ys, xs = ys + y0, xs + x0
     c = costs[ys, xs]
     order = np.lexsort((c, lab))  # by label, then cost
     ys, xs, lab, c = ys[order], xs[order], lab[order], c[order]
@@ -141,19 +181,14 @@ def frontier_clusters(frontier: np.ndarray, costs: np.ndarray, gain_weight: floa
 def unknown_behind(cells: np.ndarray, unknown: np.ndarray, radius: float = 6.0) -> int:
     """Unknown cells (m^2) reachable from frontier ``cells`` ((N, 2) as (y, x)) through
     ``unknown`` cells (bool ``[y, x]``) in at most ``radius`` 8-connected steps: a cheap, bounded
-    estimate of the unseen area a visit to the frontier may reveal. Worked on the window round
-    the cluster, so it costs little whatever the map's size."""
-    r = int(math.ceil(radius))
-    y0, x0 = np.maximum(cells.min(axis=0) - r - 1, 0)
-    y1, x1 = np.minimum(cells.max(axis=0) + r + 2, unknown.shape)
-    window = unknown[y0:y1, x0:x1]
-    seed = np.zeros_like(window)
-    seed[cells[:, 0] - y0, cells[:, 1] - x0] = True
-    # the first step leaves the frontier (free cells) for its unknown neighbours
-    reached = ndimage.binary_dilation(seed, structure=EIGHT) & window
-    if r > 1 and reached.any():
-        reached = ndimage.binary_dilation(reached, structure=EIGHT, iterations=r - 1, mask=window)
-    return int(np.count_nonzero(reached))
+    estimate of the unseen area a visit to the frontier may reveal. Worked round the cluster
+    only, so it costs little whatever the map's size."""
+    # A breadth-first flood: the first step leaves the frontier (free cells) for its unknown
+    # neighbours, each later one goes on through unknown cells (the binary dilation of the
+    # cluster, then ``r - 1`` dilations masked by ``unknown``).
+    steps = max(int(math.ceil(radius)), 1)
+    return int(unknown_reached(np.ascontiguousarray(cells[:, 0]), np.ascontiguousarray(cells[:, 1]),
+                               np.ascontiguousarray(unknown, dtype=bool), steps))
 
 
 class PathPlanner:
@@ -167,12 +202,23 @@ class PathPlanner:
         self.start: tuple[int, int] | None = None
         self.costs: np.ndarray | None = None
         self._mcp: MCP_Geometric | None = None
+        self._origin = (0, 0)  # (row, column) of the cell the search's array starts at
 
     def plan(self, grid: CostGrid, start: tuple[int, int]) -> np.ndarray:
-        """Cumulative cost (m, weighted) from ``start`` (x, y) to every cell; ``inf`` if none."""
+        """Cumulative cost (m, weighted) from ``start`` (x, y) to every cell; ``inf`` if none.
+
+        The search runs on ``grid.window`` when the start is in it: every cell outside has
+        cost ``inf``, which Dijkstra never enters, so the costs and paths are those of the
+        whole map (the same pushes and pops in the same order)."""
         self.start = start
-        self._mcp = MCP_Geometric(grid.cost, fully_connected=True)
-        self.costs, _ = self._mcp.find_costs([(start[1], start[0])])
+        rows, cols = grid.window or (slice(0, grid.cost.shape[0]), slice(0, grid.cost.shape[1]))
+        if not (rows.start <= start[1] < rows.stop and cols.start <= start[0] < cols.stop):
+            rows, cols = slice(0, grid.cost.shape[0]), slice(0, grid.cost.shape[1])
+        self._origin = (rows.start, cols.start)
+        self._mcp = MCP_Geometric(grid.cost[rows, cols], fully_connected=True)
+        costs, _ = self._mcp.find_costs([(start[1] - rows.start, start[0] - cols.start)])
+        self.costs = np.full(grid.cost.shape, np.inf)
+        self.costs[rows, cols] = costs
         return self.costs
 
     def cost_to(self, cell: tuple[int, int]) -> float:
@@ -186,7 +232,8 @@ class PathPlanner:
         when no path exists."""
         if not np.isfinite(self.cost_to(cell)):
             return None
-        rc = np.asarray(self._mcp.traceback((cell[1], cell[0])), float)
+        r0, c0 = self._origin
+        rc = np.asarray(self._mcp.traceback((cell[1] - r0, cell[0] - c0)), float) + (r0, c0)
         return smooth_path(rc[:, ::-1] + 0.5)
 
     def best_cell_near(self, x: float, y: float, radius: float, free: np.ndarray,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import perception
-from explorer import ground, kernels, mapping
+from explorer import ground, kernels, mapping, planning
 from supporting_functions import WORLD_SIZE
 
 
@@ -184,3 +184,138 @@ def test_grid_decisions_equal_numpy_after_a_mission_like_run():
             expected[min(max(int(rock.y), 0), 199), min(max(int(rock.x), 0), 199), 1] = 255
     np.testing.assert_array_equal(worldmap, expected)
 
+# --------------------------------------------------------------------------- planning
+def reference_unknown_behind(cells, unknown, radius):
+    """``planning.unknown_behind`` as it was (SciPy dilations on a window round the cluster)."""
+    from scipy import ndimage
+
+    r = int(math.ceil(radius))
+    y0, x0 = np.maximum(cells.min(axis=0) - r - 1, 0)
+    y1, x1 = np.minimum(cells.max(axis=0) + r + 2, unknown.shape)
+    window = unknown[y0:y1, x0:x1]
+    seed = np.zeros_like(window)
+    seed[cells[:, 0] - y0, cells[:, 1] - x0] = True
+    reached = ndimage.binary_dilation(seed, structure=planning.EIGHT) & window
+    if r > 1 and reached.any():
+        reached = ndimage.binary_dilation(reached, structure=planning.EIGHT, iterations=r - 1,
+                                          mask=window)
+    return int(np.count_nonzero(reached))
+
+
+def reference_cost_grid(navigable, blocked=None, safe_clearance=3.0, clearance_weight=3.0,
+                        force_free=None):
+    """``planning.cost_grid`` as it was (the whole map)."""
+    from scipy import ndimage
+
+    free = navigable.copy() if blocked is None else navigable & ~blocked
+    if force_free is not None:
+        fx, fy = force_free
+        if 0 <= fy < free.shape[0] and 0 <= fx < free.shape[1]:
+            free[fy, fx] = True
+    clearance = ndimage.distance_transform_edt(free)
+    shortfall = np.maximum(0.0, safe_clearance - clearance)
+    return free, clearance, np.where(free, 1.0 + clearance_weight * shortfall ** 2, np.inf)
+
+
+def _random_map(rng, shape=(60, 80), blobs=12):
+    """A map of a few rectangular free areas and corridors, some touching the map's edges."""
+    nav = np.zeros(shape, bool)
+    for _ in range(blobs):
+        y, x = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+        nav[y:y + rng.integers(1, 15), x:x + rng.integers(1, 15)] = True
+    nav &= rng.random(shape) > 0.05  # some holes
+    return nav
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_unknown_reached_equals_the_dilations(seed):
+    rng = np.random.default_rng(seed)
+    unknown = rng.random((50, 70)) < (0.3 + 0.1 * seed)
+    for radius in (0.0, 1.0, 2.5, 6.0, 100.0):
+        for _ in range(10):
+            y, x = rng.integers(0, 50), rng.integers(0, 70)
+            cells = np.unique(np.stack([np.clip(y + rng.integers(-3, 4, 6), 0, 49),
+                                        np.clip(x + rng.integers(-3, 4, 6), 0, 69)], 1), axis=0)
+            assert planning.unknown_behind(cells, unknown, radius) == \
+                reference_unknown_behind(cells, unknown, radius), (radius, cells)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_windowed_cost_grid_and_plan_equal_the_whole_map(seed):
+    from skimage.graph import MCP_Geometric
+
+    rng = np.random.default_rng(seed)
+    nav = _random_map(rng)
+    blocked = rng.random(nav.shape) < 0.02
+    ys, xs = np.nonzero(nav & ~blocked)
+    start = (int(xs[0]), int(ys[0])) if len(xs) else (3, 3)
+    if seed == 7:
+        nav[:] = False  # nothing free but the forced cell
+    grid = planning.cost_grid(nav, blocked, force_free=start)
+    free, clearance, cost = reference_cost_grid(nav, blocked, force_free=start)
+    np.testing.assert_array_equal(grid.free, free)
+    np.testing.assert_array_equal(grid.clearance, clearance)
+    np.testing.assert_array_equal(grid.cost, cost)
+    planner = planning.PathPlanner()
+    costs = planner.plan(grid, start)
+    mcp = MCP_Geometric(cost, fully_connected=True)
+    expected, _ = mcp.find_costs([(start[1], start[0])])
+    np.testing.assert_array_equal(costs, expected)
+    known = rng.random(nav.shape) < 0.6
+    np.testing.assert_array_equal(planning.frontier_cells(grid.free, known, grid.window),
+                                  planning.frontier_cells(grid.free, known))
+    from scipy import ndimage
+    np.testing.assert_array_equal(
+        planning.frontier_cells(grid.free, known),
+        grid.free & ndimage.binary_dilation(~known, structure=planning.EIGHT, border_value=0))
+    for y, x in zip(*np.nonzero(np.isfinite(expected))):
+        path = planner.path_to((int(x), int(y)))
+        rc = np.asarray(mcp.traceback((y, x)), float)
+        np.testing.assert_array_equal(path, planning.smooth_path(rc[:, ::-1] + 0.5))
+    # the frontier search on the window finds the same clusters, in the same order
+    cells = planning.frontier_cells(grid.free, known, grid.window)
+    options = dict(pose=(start[0] + 0.3, start[1] + 0.6, 40.0), turn_weight=10.0, min_size=3,
+                   unknown=~known, min_behind=25)
+    whole = planning.frontier_clusters(cells, costs, **options)
+    windowed = planning.frontier_clusters(cells, costs, window=grid.window, **options)
+    assert [(f.goal, f.cost, f.score, f.behind) for f in windowed] == \
+        [(f.goal, f.cost, f.score, f.behind) for f in whole]
+    for a, b in zip(windowed, whole):
+        np.testing.assert_array_equal(a.cells, b.cells)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_search_cells_and_has_frontier_on_the_window_equal_the_whole_map(seed):
+    from scipy import ndimage
+
+    from explorer.autopilot import ExplorerAutopilot
+
+    rng = np.random.default_rng(seed)
+    nav = np.zeros((WORLD_SIZE, WORLD_SIZE), bool)
+    nav[40:100, 30:110] = _random_map(rng)
+    if seed == 3:
+        nav[0:30, 0:10] = True  # free cells on the map's edge
+    autopilot = ExplorerAutopilot.create(np.zeros((WORLD_SIZE, WORLD_SIZE, 3), np.uint8))
+    autopilot.grid.seen_close[:] = rng.integers(0, 100, nav.shape)
+    autopilot.exhausted[:] = rng.random(nav.shape) < 0.05
+    grid = planning.cost_grid(nav)
+    e = planning.EIGHT
+    foot = ~grid.free & ndimage.binary_dilation(grid.free, structure=e) & \
+        (autopilot.grid.seen_close < autopilot.search_seen)
+    expected = grid.free & ndimage.binary_dilation(foot, structure=e) & ~autopilot.exhausted
+    np.testing.assert_array_equal(autopilot._search_cells(grid), expected)
+    for min_frontier in (1, 3, 50):
+        autopilot.min_frontier = min_frontier
+        assert autopilot._has_frontier(expected, grid.window) == autopilot._has_frontier(expected)
+
+
+def test_plan_from_outside_the_free_cells_searches_the_whole_map():
+    nav = np.zeros((20, 30), bool)
+    nav[5:10, 5:20] = True
+    grid = planning.cost_grid(nav)
+    planner = planning.PathPlanner()
+    costs = planner.plan(grid, (25, 15))  # a start on no free cell, outside the window
+    from skimage.graph import MCP_Geometric
+
+    expected, _ = MCP_Geometric(grid.cost, fully_connected=True).find_costs([(15, 25)])
+    np.testing.assert_array_equal(costs, expected)
