@@ -41,9 +41,10 @@ from scipy import ndimage
 
 from autopilots.base import RoverAutopilot
 
-from .control import MAX_STEER, Command, PurePursuit, to_rover_frame
+from .control import MAX_STEER, Command, PurePursuit, clamp, to_rover_frame
 from .mapping import EvidenceGrid, Rock
-from .planning import EIGHT, PathPlanner, cost_grid, frontier_cells, frontier_clusters, path_left
+from .planning import (EIGHT, PathPlanner, cost_grid, frontier_cells, frontier_clusters, length_from,
+                       nearest_point)
 from .recovery import Recovery, StuckDetector, cells_ahead
 
 log = logging.getLogger(__name__)
@@ -73,17 +74,16 @@ class FrameClock:
         self._carry = 0.0  # fraction of a frame carried over from new frames
         self._run = 0  # telemetries of the current distinct frame
         self._runs: collections.deque = collections.deque(maxlen=history)
+        self._run_counts: collections.Counter = collections.Counter()  # of the runs in _runs
         # ticks by where they came from: new frames, and repeats (the explorer's report)
         self.ticks_from = {"new": 0, "repeats": 0}
 
     def update(self, is_new: bool, frames: float = 1.0) -> bool:
         if is_new or self.tick < 0:
             if self._run:
-                self._runs.append(self._run)
-                runs = sorted(self._runs)
-                if len(runs) >= self.LEARN_AFTER:  # fewer chains: only on enough evidence
-                    median = runs[len(runs) // 2]
-                    self.chains = max(1, min(self.max_chains, max(r for r in runs if r <= 2 * median)))
+                self._add_run(self._run)
+                if len(self._runs) >= self.LEARN_AFTER:  # fewer chains: only on enough evidence
+                    self.chains = max(1, min(self.max_chains, self._longest_usual_run()))
             self._run = 1
             self._since = 0
             if self.tick < 0:
@@ -103,6 +103,28 @@ class FrameClock:
             self.ticks_from["repeats"] += 1
             return True
         return False
+
+    def _add_run(self, run: int) -> None:
+        """Record a finished frame's telemetry count in the last ``history`` (and their counts)."""
+        if len(self._runs) == self._runs.maxlen:
+            oldest = self._runs[0]
+            self._run_counts[oldest] -= 1
+            if not self._run_counts[oldest]:
+                del self._run_counts[oldest]
+        self._runs.append(run)
+        self._run_counts[run] += 1
+
+    def _longest_usual_run(self) -> int:
+        """The longest recent run at most twice their median (the upper median,
+        ``sorted(runs)[len // 2]``), from the run counts: the runs are a few distinct values."""
+        values = sorted(self._run_counts)
+        rank, seen, median = len(self._runs) // 2, 0, values[-1]
+        for value in values:
+            seen += self._run_counts[value]
+            if seen > rank:
+                median = value
+                break
+        return max(v for v in values if v <= 2 * median)
 
 
 @dataclasses.dataclass
@@ -187,6 +209,7 @@ class ExplorerAutopilot(RoverAutopilot):
         self._prev_frame = None
         self._prev_pose = None
         self._grid_costs = None
+        self._left_memo: tuple | None = None  # (path, i, its length from point i), _path_left
         self._skips: collections.deque = collections.deque(maxlen=31)  # recent frames-since counts
         self._samples_seen: list[tuple[float, float]] | None = None  # the telemetry's list
         self._samples_at_pickup: list[tuple[float, float]] | None = None
@@ -326,7 +349,7 @@ class ExplorerAutopilot(RoverAutopilot):
         rover = self.rover
         rover.throttle = float(cmd.throttle)
         rover.brake = float(cmd.brake)
-        rover.steer = float(np.clip(cmd.steer, -MAX_STEER, MAX_STEER))
+        rover.steer = clamp(float(cmd.steer), -MAX_STEER, MAX_STEER)
         rover.send_pickup = bool(pickup)
 
     # ------------------------------------------------------------------ the state machine
@@ -395,7 +418,7 @@ class ExplorerAutopilot(RoverAutopilot):
             return stop, False
         if self.mode == "explore" and self.goal is not None:
             gx, gy = self.goal[0] + 0.5, self.goal[1] + 0.5
-            left = path_left(self.path, pose)
+            left = self._path_left(pose)
             if left < self._goal_left - 1.0:  # a metre of progress: the timeout starts again
                 self._goal_left, self.goal_since = left, tick
             if math.hypot(pose[0] - gx, pose[1] - gy) <= 1.5 or \
@@ -408,6 +431,17 @@ class ExplorerAutopilot(RoverAutopilot):
         cmd = self.follower.command(pose, speed, self.path, clearance,
                                     stop_at_end=self.mode in ("home", "approach"))
         return cmd, False
+
+    def _path_left(self, pose) -> float:
+        """``planning.path_left(self.path, pose)`` (m), the length from the nearest point
+        computed once per (path, nearest point): the rover passes a point every few frames."""
+        if self.path is None or len(self.path) == 0:
+            return math.inf
+        i = nearest_point(self.path, pose)
+        memo = self._left_memo
+        if memo is None or memo[0] is not self.path or memo[1] != i:
+            memo = self._left_memo = (self.path, i, length_from(self.path, i))
+        return memo[2]
 
     def _wants_motion(self) -> bool:
         c = self.cmd
@@ -755,7 +789,7 @@ class ExplorerAutopilot(RoverAutopilot):
                 return Command(0.0, 2.0, 0.0)
             return Command(0.0, 0.0, math.copysign(min(MAX_STEER, max(4.0, abs(bearing))), bearing),
                            turning_in_place=True)
-        target = float(np.clip(0.6 * (fx - 0.75), 0.25, 0.9))
-        steer = float(np.clip(1.2 * bearing, -MAX_STEER, MAX_STEER))
+        target = clamp(0.6 * (fx - 0.75), 0.25, 0.9)
+        steer = clamp(1.2 * bearing, -MAX_STEER, MAX_STEER)
         throttle, brake = self.follower.speed_command(speed, target)
         return Command(throttle, brake, steer)

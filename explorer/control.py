@@ -51,10 +51,16 @@ def to_rover_frame(pose: tuple[float, float, float], point: tuple[float, float])
     return c * dx + s * dy, -s * dx + c * dy
 
 
+def clamp(value: float, low: float, high: float) -> float:
+    """``value`` clipped to [``low``, ``high``]: ``float(np.clip(value, low, high))`` for one
+    number (NaN stays NaN), without NumPy's per-call cost."""
+    return float(min(max(value, low), high))
+
+
 def steer_for_curvature(kappa: float, speed: float) -> float:
     """Steering command (deg, +/-15) that drives curvature ``kappa`` (1/m, + left) at ``speed``."""
     delta = math.degrees(math.atan(kappa * WHEELBASE))
-    return float(np.clip(delta / wheel_gain(speed), -MAX_STEER, MAX_STEER))
+    return clamp(delta / wheel_gain(speed), -MAX_STEER, MAX_STEER)
 
 
 @dataclasses.dataclass
@@ -89,10 +95,24 @@ class PurePursuit:
     brake_gain: float = 1.0  # brake per m/s of overspeed
     _index: int = 0
     _turning: bool = False
+    # (path, i, path length from point i to the end m, turn_ahead(path, i)) of the last point
+    # nearest the rover: they depend on the path and i only, and i moves every few frames
+    _ahead: tuple | None = dataclasses.field(default=None, repr=False, compare=False)
 
     def reset(self) -> None:
         self._index = 0
         self._turning = False
+        self._ahead = None
+
+    def _path_ahead(self, path: np.ndarray, i: int) -> tuple[float, tuple[float, float]]:
+        """(length m of ``path`` from its point ``i`` to its end, ``turn_ahead(path, i)``),
+        computed once per (path, i)."""
+        ahead = self._ahead
+        if ahead is None or ahead[0] is not path or ahead[1] != i:
+            seg = np.hypot(*np.diff(path[i:], axis=0).T) if len(path) - i > 1 else np.zeros(0)
+            length = float(np.cumsum(seg)[-1]) if len(seg) else 0.0
+            ahead = self._ahead = (path, i, length, self.turn_ahead(path, i))
+        return ahead[2], ahead[3]
 
     def lookahead_point(self, pose: tuple[float, float, float], path: np.ndarray,
                         speed: float) -> tuple[np.ndarray, int, float]:
@@ -104,9 +124,7 @@ class PurePursuit:
         i = lo + int(np.argmin(d))
         self._index = i
         L = min(self.max_lookahead, self.min_lookahead + self.lookahead_gain * abs(speed))
-        seg = np.hypot(*np.diff(path[i:], axis=0).T) if len(path) - i > 1 else np.zeros(0)
-        along = np.r_[0.0, np.cumsum(seg)]
-        remaining = float(along[-1]) + math.hypot(path[i, 0] - x, path[i, 1] - y)
+        remaining = self._path_ahead(path, i)[0] + math.hypot(path[i, 0] - x, path[i, 1] - y)
         # the first point at least L from the rover, beyond the closest point
         dist = np.hypot(path[i:, 0] - x, path[i:, 1] - y)
         beyond = np.flatnonzero(dist >= L)
@@ -148,9 +166,9 @@ class PurePursuit:
         """(throttle, brake) for the current and target speed (m/s)."""
         err = target - speed
         if err >= -0.15:
-            throttle = float(np.clip(self.speed_gain * err + 0.08 * target, 0.0, self.throttle_max))
+            throttle = clamp(self.speed_gain * err + 0.08 * target, 0.0, self.throttle_max)
             return (throttle if target > 0.05 else 0.0), (0.0 if target > 0.05 or speed < 0.05 else 1.0)
-        return 0.0, float(np.clip(self.brake_gain * -err, 0.1, 3.0))
+        return 0.0, clamp(self.brake_gain * -err, 0.1, 3.0)
 
     def command(self, pose: tuple[float, float, float], speed: float, path: np.ndarray,
                 clearance: float = 3.0, stop_at_end: bool = True) -> Command:
@@ -169,7 +187,7 @@ class PurePursuit:
         kappa = 2.0 * math.sin(math.radians(alpha)) / L
         steer = steer_for_curvature(kappa, speed)
         stop = remaining if stop_at_end else math.inf
-        target = self.target_speed(kappa, clearance, stop, self.turn_ahead(path, i))
+        target = self.target_speed(kappa, clearance, stop, self._path_ahead(path, i)[1])
         throttle, brake = self.speed_command(speed, target)
         return Command(throttle, brake, steer)
 

@@ -280,7 +280,17 @@ def path_left(path: np.ndarray | None, pose: tuple[float, float, float]) -> floa
     ``inf`` without a path."""
     if path is None or len(path) == 0:
         return math.inf
-    i = int(np.argmin(np.hypot(path[:, 0] - pose[0], path[:, 1] - pose[1])))
+    return length_from(path, nearest_point(path, pose))
+
+
+def nearest_point(path: np.ndarray, pose: tuple[float, float, float]) -> int:
+    """Index of the point of ``path`` (world points, m, at least one) nearest the rover at
+    ``pose`` (x, y m, ...); the first of them on a tie."""
+    return int(np.argmin(np.hypot(path[:, 0] - pose[0], path[:, 1] - pose[1])))
+
+
+def length_from(path: np.ndarray, i: int) -> float:
+    """Length (m) of ``path`` (world points, m) from its point ``i`` to its end."""
     rest = path[i:]
     return float(np.hypot(*np.diff(rest, axis=0).T).sum()) if len(rest) > 1 else 0.0
 

@@ -46,6 +46,11 @@ class Manoeuvre:
 class StuckDetector:
     """Missing progress over a window of ticks (units: m, degrees, ticks)."""
 
+    #: ``update``'s shortcut: the newest pose's distance (``math.hypot``) must exceed
+    #: ``min_progress`` by this factor, far more than the ulp by which NumPy's ``hypot`` of the
+    #: window may differ from it
+    CLEARLY = 1.0 + 1e-9
+
     def __init__(self, window: int = 75, min_progress: float = 0.3, min_turn: float = 12.0) -> None:
         self.window = window
         self.min_progress = min_progress
@@ -65,6 +70,8 @@ class StuckDetector:
         if len(self._poses) < self.window:
             return False
         x0, y0, yaw0 = self._poses[0]
+        if math.hypot(pose[0] - x0, pose[1] - y0) >= self.min_progress * self.CLEARLY:
+            return False  # the newest pose alone is progress enough: the window's maximum is more
         xs = np.array([p[0] for p in self._poses])
         ys = np.array([p[1] for p in self._poses])
         moved = float(np.max(np.hypot(xs - x0, ys - y0)))

@@ -1,5 +1,6 @@
-"""explorer.kernels (issue #17): each compiled kernel equals, bit for bit, the NumPy formula it
-replaced (kept here as the reference)."""
+"""The explorer's fast paths (issue #17): each compiled kernel of explorer.kernels, and each
+shortcut of the per-frame bookkeeping, equals, bit for bit, the formula it replaced (kept here as
+the reference)."""
 from __future__ import annotations
 
 import math
@@ -319,3 +320,115 @@ def test_plan_from_outside_the_free_cells_searches_the_whole_map():
 
     expected, _ = MCP_Geometric(grid.cost, fully_connected=True).find_costs([(15, 25)])
     np.testing.assert_array_equal(costs, expected)
+
+# --------------------------------------------------------------------------- bookkeeping
+def test_frame_clock_chains_equal_the_sorted_runs():
+    import collections
+
+    from explorer.autopilot import FrameClock
+
+    rng = np.random.default_rng(2)
+    clock = FrameClock(chains=3, history=31)
+    runs: collections.deque = collections.deque(maxlen=31)
+    run = 0
+    for k in range(3000):
+        phase = (k // 400) % 3  # 3 chains; 2 chains; standing still (long runs)
+        is_new = rng.random() < (0.34, 0.5, 0.05)[phase]
+        if is_new or clock.tick < 0:
+            if run:
+                runs.append(run)
+            run = 1
+        else:
+            run += 1
+        expected = clock.chains
+        if (is_new or clock.tick < 0) and runs and len(runs) >= FrameClock.LEARN_AFTER:
+            ordered = sorted(runs)
+            median = ordered[len(ordered) // 2]
+            expected = max(1, min(3, max(r for r in ordered if r <= 2 * median)))
+        clock.update(is_new)
+        assert clock.chains == expected, k
+        assert sorted(clock._run_counts.elements()) == sorted(clock._runs)
+
+
+def test_stuck_detector_shortcut_gives_the_window_rule():
+    from explorer.recovery import StuckDetector
+
+    rng = np.random.default_rng(4)
+    detector = StuckDetector(window=20)
+    poses = []
+    x, y, yaw = 50.0, 50.0, 0.0
+    for k in range(2000):
+        step = (0.0, 0.004, 0.05)[(k // 150) % 3]  # still, creeping about the limit, driving
+        x, y, yaw = x + rng.normal(0, step), y + rng.normal(0, step), (yaw + rng.normal(0, 0.3)) % 360
+        poses = (poses + [(x, y, yaw)])[-20:]
+        got = detector.update((x, y, yaw), True)
+        if len(poses) < 20:
+            assert not got
+            continue
+        x0, y0, yaw0 = poses[0]
+        xs, ys = np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
+        moved = float(np.max(np.hypot(xs - x0, ys - y0)))
+        turned = abs((yaw - yaw0 + 180.0) % 360.0 - 180.0)
+        assert got == (moved < 0.3 and turned < 12.0), k
+        if got:
+            detector.reset()
+            poses = []
+
+
+def reference_lookahead(follower, pose, path, speed):
+    """``PurePursuit.lookahead_point`` as it was (the path's rest summed every call)."""
+    x, y, _ = pose
+    lo = min(follower._index, len(path) - 1)
+    hi = min(len(path), lo + 40)
+    d = np.hypot(path[lo:hi, 0] - x, path[lo:hi, 1] - y)
+    i = lo + int(np.argmin(d))
+    follower._index = i
+    L = min(follower.max_lookahead, follower.min_lookahead + follower.lookahead_gain * abs(speed))
+    seg = np.hypot(*np.diff(path[i:], axis=0).T) if len(path) - i > 1 else np.zeros(0)
+    along = np.r_[0.0, np.cumsum(seg)]
+    remaining = float(along[-1]) + math.hypot(path[i, 0] - x, path[i, 1] - y)
+    dist = np.hypot(path[i:, 0] - x, path[i:, 1] - y)
+    beyond = np.flatnonzero(dist >= L)
+    j = i + int(beyond[0]) if beyond.size else len(path) - 1
+    return path[j], i, remaining
+
+
+def test_follower_and_path_left_caches_give_the_uncached_figures():
+    from explorer.autopilot import ExplorerAutopilot
+    from explorer.control import PurePursuit
+
+    rng = np.random.default_rng(9)
+    autopilot = ExplorerAutopilot.create(np.zeros((WORLD_SIZE, WORLD_SIZE, 3), np.uint8))
+    cached, plain = PurePursuit(), PurePursuit()
+    for trial in range(6):
+        n = int(rng.integers(1, 120))
+        path = np.cumsum(rng.normal(0.0, 0.7, (n, 2)), axis=0) + 100.0
+        path = planning.smooth_path(path) if trial % 2 else path
+        autopilot.path = path
+        cached.reset()
+        plain.reset()
+        x, y = path[0]
+        for k in range(150):
+            k_along = min(int(k * n / 150), n - 1)
+            x, y = path[k_along] + rng.normal(0.0, 0.3, 2)
+            pose, speed = (float(x), float(y), float(rng.uniform(0, 360))), float(rng.uniform(0, 4))
+            point, i, remaining = cached.lookahead_point(pose, path, speed)
+            ref_point, ref_i, ref_remaining = reference_lookahead(plain, pose, path, speed)
+            assert i == ref_i and remaining == ref_remaining
+            np.testing.assert_array_equal(point, ref_point)
+            assert cached._path_ahead(path, i)[1] == plain.turn_ahead(path, i)
+            assert autopilot._path_left(pose) == planning.path_left(path, pose)
+    assert planning.path_left(None, (0.0, 0.0, 0.0)) == math.inf
+    autopilot.path = None
+    assert autopilot._path_left((0.0, 0.0, 0.0)) == math.inf
+
+
+def test_clamp_is_numpy_clip_on_one_number():
+    from explorer.control import clamp
+
+    values = [-0.0, 0.0, 1.0, -1.0, 15.0, -15.0, 16.0, 0.1, 1e-300, math.inf, -math.inf]
+    for v in values:
+        for low, high in [(-15.0, 15.0), (0.0, 1.0), (0.1, 3.0), (0.25, 0.9), (-0.0, 1.0)]:
+            a, b = clamp(v, low, high), float(np.clip(v, low, high))
+            assert a == b and math.copysign(1.0, a) == math.copysign(1.0, b) and type(a) is float
+    assert math.isnan(clamp(math.nan, 0.0, 1.0))
