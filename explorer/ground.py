@@ -69,23 +69,27 @@ class GroundProjection:
         keep = np.flatnonzero(in_view)[np.nan_to_num(dist, nan=np.inf) <= max_range]
         self.pixels = keep
         self._rays = rays[keep]
-        self._cache: tuple[tuple[float, float], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        self._cache: tuple[tuple[float, float, float], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
-    def _hits(self, index, pitch: float, roll: float):
+    def _hits(self, index, pitch: float, roll: float, within: float = math.inf):
         cam = self.camera.with_pose(pitch, -roll)  # the camera model's roll > 0 is right side down
         d = self._rays[index] @ cam.rotation()  # R^T applied to row vectors: the level frame
         o = cam.camera_position()
         # s = -o_z / d_z along each ray down to the ground (NaN at or above the horizon), then
         # the hit point o + s d and its horizontal distance from the camera, in one pass.
-        return ground_hits(np.ascontiguousarray(d), float(o[0]), float(o[1]), float(o[2]))
+        return ground_hits(np.ascontiguousarray(d), float(o[0]), float(o[1]), float(o[2]),
+                           float(within))
 
-    def ground(self, pitch: float = 0.0, roll: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def ground(self, pitch: float = 0.0, roll: float = 0.0,
+               within: float = math.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, distance) of ``pixels``' ground points for body ``pitch``/``roll`` (deg,
         telemetry signs, any wrap): x forward and y left of the logged position (m), distance
-        from the camera (m). Read-only arrays; the last attitude's are reused."""
-        key = (wrap_degrees(pitch), wrap_degrees(roll))
+        from the camera (m). A distance over ``within`` m may come back as ``inf`` (for a caller
+        that only compares distances with ``within`` or less: it skips their square roots).
+        Read-only arrays; the last call's are reused."""
+        key = (wrap_degrees(pitch), wrap_degrees(roll), float(within))
         if self._cache is None or self._cache[0] != key:
-            out = self._hits(slice(None), *key)
+            out = self._hits(slice(None), key[0], key[1], key[2])
             for a in out:
                 a.setflags(write=False)
             self._cache = (key, out)
@@ -104,7 +108,8 @@ class StandardProjection:
         self._out = (x, y, np.hypot(x, y))
         self.camera_x = 0.0  # distances are from the top-down origin
 
-    def ground(self, pitch: float = 0.0, roll: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def ground(self, pitch: float = 0.0, roll: float = 0.0,
+               within: float = math.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self._out
 
 

@@ -21,20 +21,30 @@ import numpy as np
 from compiled.kernels import compiled
 
 
+#: ``ground_hits`` takes a point for farther than ``within`` when its squared distance, as
+#: float64 computes it, exceeds (within * WITHIN_MARGIN)^2: then the true distance and
+#: ``hypot``'s (within 1 ulp) both exceed ``within`` (the sum of squares is off by ~1e-16).
+WITHIN_MARGIN = 1.0 + 1e-9
+
+
 @compiled()
-def ground_hits(d, o_x, o_y, o_z):
+def ground_hits(d, o_x, o_y, o_z, within):
     """Where the rays ``d`` (N, 3) float64, in the rover's level frame (x forward, y left,
     z up), from the camera centre ``(o_x, o_y, o_z)`` m meet the flat ground z = 0.
 
     Returns (x, y, dist) float64 (N,): the hit point (m, x forward, y left of the logged
     position) and its horizontal distance from the camera (m); NaN for rays at or above the
     horizon (``d_z >= -1e-9``). NumPy's ``s = where(d_z < -1e-9, -o_z / d_z, nan)``,
-    ``x = o_x + s * d_x``, ``y = o_y + s * d_y``, ``hypot(x - o_x, y - o_y)``.
+    ``x = o_x + s * d_x``, ``y = o_y + s * d_y``, ``hypot(x - o_x, y - o_y)``, except that a
+    distance clearly over ``within`` m (see ``WITHIN_MARGIN``) is ``inf``: its ``hypot``, the
+    costly part, is skipped.
     """
     n = d.shape[0]
     xs = np.empty(n)
     ys = np.empty(n)
     dist = np.empty(n)
+    limit = within * WITHIN_MARGIN
+    limit2 = limit * limit
     for i in range(n):
         dz = d[i, 2]
         if dz < -1e-9:
@@ -43,7 +53,9 @@ def ground_hits(d, o_x, o_y, o_z):
             y = o_y + s * d[i, 1]
             xs[i] = x
             ys[i] = y
-            dist[i] = math.hypot(x - o_x, y - o_y)
+            a = x - o_x
+            b = y - o_y
+            dist[i] = np.inf if a * a + b * b > limit2 else math.hypot(a, b)
         else:
             xs[i] = np.nan
             ys[i] = np.nan

@@ -198,7 +198,9 @@ class EvidenceGrid:
         Returns whether the frame passed the attitude gate and voted.
         """
         x, y = float(pos[0]), float(pos[1])
-        gx, gy, dist = self.projection.ground(pitch, roll)
+        # no decision here looks at a ground point farther than both ranges
+        gx, gy, dist = self.projection.ground(pitch, roll,
+                                              within=max(self.max_range, self.rock_range))
         c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
         if is_level(pitch, roll, self.rock_max_tilt):
             self._add_rock(x, y, c, s, gx, gy, dist, rock, tick)

@@ -80,9 +80,23 @@ def test_ground_hits_equal_numpy(pitch, roll):
         np.testing.assert_array_equal(a, b)  # NaN where the other has NaN
 
 
+@pytest.mark.parametrize("within", [0.0, 7.0, 10.0, 24.0])
+def test_ground_within_skips_only_distances_beyond_it(within):
+    proj = ground.GroundProjection()
+    for pitch, roll in [(0.0, 0.0), (0.7, 359.5), (-1.9, 1.2)]:
+        x, y, dist = proj.ground(pitch, roll)
+        xw, yw, dw = proj.ground(pitch, roll, within=within)
+        np.testing.assert_array_equal(xw, x)
+        np.testing.assert_array_equal(yw, y)
+        skipped = np.isinf(dw)
+        assert (dist[skipped] > within).all()
+        np.testing.assert_array_equal(dw[~skipped], dist[~skipped])
+        assert skipped.sum() >= (dist > within * 1.001).sum()
+
+
 def test_ground_hits_of_rays_above_the_horizon_are_nan():
     d = np.array([[1.0, 0.0, -0.5], [1.0, 0.0, 0.0], [1.0, 0.0, 0.3], [0.0, 1.0, -1e-10]])
-    x, y, dist = kernels.ground_hits(d, 0.4, 0.0, 0.2)
+    x, y, dist = kernels.ground_hits(d, 0.4, 0.0, 0.2, math.inf)
     assert np.isfinite(dist[0]) and np.isnan(dist[1:]).all() and np.isnan(x[1:]).all()
 
 
@@ -184,6 +198,7 @@ def test_grid_decisions_equal_numpy_after_a_mission_like_run():
         if rock.sightings >= 2 and rock.state != "abandoned":
             expected[min(max(int(rock.y), 0), 199), min(max(int(rock.x), 0), 199), 1] = 255
     np.testing.assert_array_equal(worldmap, expected)
+
 
 # --------------------------------------------------------------------------- planning
 def reference_unknown_behind(cells, unknown, radius):
@@ -320,6 +335,7 @@ def test_plan_from_outside_the_free_cells_searches_the_whole_map():
 
     expected, _ = MCP_Geometric(grid.cost, fully_connected=True).find_costs([(15, 25)])
     np.testing.assert_array_equal(costs, expected)
+
 
 # --------------------------------------------------------------------------- bookkeeping
 def test_frame_clock_chains_equal_the_sorted_runs():
