@@ -32,6 +32,8 @@ import math
 
 import numpy as np
 
+from .kernels import pursuit_points
+
 WHEELBASE = 0.722  # m
 MAX_STEER = 15.0  # deg
 
@@ -118,17 +120,14 @@ class PurePursuit:
                         speed: float) -> tuple[np.ndarray, int, float]:
         """(lookahead point, index of the closest path point, remaining path length m)."""
         x, y, _ = pose
+        # the closest point among the next 40 from the last one, then the first point at least
+        # L from the rover beyond it
         lo = min(self._index, len(path) - 1)
         hi = min(len(path), lo + 40)
-        d = np.hypot(path[lo:hi, 0] - x, path[lo:hi, 1] - y)
-        i = lo + int(np.argmin(d))
-        self._index = i
         L = min(self.max_lookahead, self.min_lookahead + self.lookahead_gain * abs(speed))
+        i, j = pursuit_points(path, lo, hi, float(x), float(y), float(L))
+        self._index = i
         remaining = self._path_ahead(path, i)[0] + math.hypot(path[i, 0] - x, path[i, 1] - y)
-        # the first point at least L from the rover, beyond the closest point
-        dist = np.hypot(path[i:, 0] - x, path[i:, 1] - y)
-        beyond = np.flatnonzero(dist >= L)
-        j = i + int(beyond[0]) if beyond.size else len(path) - 1
         return path[j], i, remaining
 
     def turn_ahead(self, path: np.ndarray, i: int, horizon: float = 6.0) -> tuple[float, float]:

@@ -45,21 +45,16 @@ def ground_hits(d, o_x, o_y, o_z, within):
     dist = np.empty(n)
     limit = within * WITHIN_MARGIN
     limit2 = limit * limit
-    for i in range(n):
+    for i in range(n):  # without branches (SIMD): the hit points, NaN above the horizon
         dz = d[i, 2]
-        if dz < -1e-9:
-            s = -o_z / dz
-            x = o_x + s * d[i, 0]
-            y = o_y + s * d[i, 1]
-            xs[i] = x
-            ys[i] = y
-            a = x - o_x
-            b = y - o_y
-            dist[i] = np.inf if a * a + b * b > limit2 else math.hypot(a, b)
-        else:
-            xs[i] = np.nan
-            ys[i] = np.nan
-            dist[i] = np.nan
+        down = dz < -1e-9
+        s = -o_z / (dz if down else -1.0)  # (no division by zero: numba would raise)
+        xs[i] = o_x + s * d[i, 0] if down else np.nan
+        ys[i] = o_y + s * d[i, 1] if down else np.nan
+    for i in range(n):  # NaN points give NaN (hypot of NaN)
+        a = xs[i] - o_x
+        b = ys[i] - o_y
+        dist[i] = np.inf if a * a + b * b > limit2 else math.hypot(a, b)
     return xs, ys, dist
 
 
@@ -220,3 +215,27 @@ def unknown_reached(cell_ys, cell_xs, unknown, steps):
         if head == tail:
             break
     return count
+
+
+@compiled()
+def pursuit_points(path, lo, hi, x, y, lookahead):
+    """(i, j) for pure pursuit on ``path`` ((N, 2) float64 world points, m) from the rover at
+    (``x``, ``y``) m: ``i`` the point nearest the rover among ``lo..hi-1`` (the first of them,
+    as ``lo + argmin(hypot(...))``, NaN first as NumPy's ``argmin``), ``j`` the first point
+    from ``i`` on at least ``lookahead`` m from the rover (the last point when none is)."""
+    best = lo
+    best_d = math.hypot(path[lo, 0] - x, path[lo, 1] - y)
+    if not math.isnan(best_d):
+        for k in range(lo + 1, hi):
+            d = math.hypot(path[k, 0] - x, path[k, 1] - y)
+            if math.isnan(d):
+                best = k
+                break
+            if d < best_d:
+                best = k
+                best_d = d
+    n = path.shape[0]
+    for k in range(best, n):
+        if math.hypot(path[k, 0] - x, path[k, 1] - y) >= lookahead:
+            return best, k
+    return best, n - 1

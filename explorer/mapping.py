@@ -55,8 +55,12 @@ from .kernels import add_votes, navigable_by, nearest_rock_pixel, write_worldmap
 
 
 def _flat_mask(mask: np.ndarray) -> np.ndarray:
-    """A mask (any shape, 0/1) as a flat contiguous uint8 array (a view when it is one)."""
+    """A top-down mask ((160, 320), 0/1, any dtype) as a flat contiguous uint8 array (a view
+    when it is one). The kernels index it without bounds checks: its size is checked here."""
     flat = np.ascontiguousarray(mask).reshape(-1)
+    if flat.size != perception.IMAGE_HEIGHT * perception.IMAGE_WIDTH:
+        raise ValueError(f"a top-down mask of shape {np.shape(mask)}, not "
+                         f"({perception.IMAGE_HEIGHT}, {perception.IMAGE_WIDTH})")
     return flat if flat.dtype == np.uint8 else (flat != 0).view(np.uint8)
 
 

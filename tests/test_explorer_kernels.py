@@ -448,3 +448,27 @@ def test_clamp_is_numpy_clip_on_one_number():
             a, b = clamp(v, low, high), float(np.clip(v, low, high))
             assert a == b and math.copysign(1.0, a) == math.copysign(1.0, b) and type(a) is float
     assert math.isnan(clamp(math.nan, 0.0, 1.0))
+
+
+def test_pursuit_points_equal_numpy_with_nan_points():
+    rng = np.random.default_rng(12)
+    for trial in range(200):
+        n = int(rng.integers(1, 60))
+        path = rng.uniform(0, 20, (n, 2))
+        if trial % 3 == 0:
+            path[rng.integers(0, n)] = np.nan
+        lo = int(rng.integers(0, n))
+        hi = min(n, lo + 40)
+        x, y, L = float(rng.uniform(0, 20)), float(rng.uniform(0, 20)), float(rng.uniform(0, 8))
+        d = np.hypot(path[lo:hi, 0] - x, path[lo:hi, 1] - y)
+        i = lo + int(np.argmin(d))
+        beyond = np.flatnonzero(np.hypot(path[i:, 0] - x, path[i:, 1] - y) >= L)
+        j = i + int(beyond[0]) if beyond.size else n - 1
+        assert kernels.pursuit_points(path, lo, hi, x, y, L) == (i, j), trial
+
+
+def test_update_refuses_masks_of_another_shape():
+    grid = mapping.EvidenceGrid()
+    small = np.zeros((80, 160), np.uint8)
+    with pytest.raises(ValueError, match="top-down mask"):
+        grid.update((100.0, 100.0), 0.0, 0.0, 0.0, small, small, small)
