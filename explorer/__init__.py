@@ -6,5 +6,7 @@
   ``MCP_Geometric``);
 * :mod:`explorer.control`: pure pursuit and the speed profile;
 * :mod:`explorer.recovery`: stuck detection from the pose and the escalation ladder;
-* :mod:`explorer.autopilot`: the state machine, ``ExplorerAutopilot``.
+* :mod:`explorer.autopilot`: the state machine, ``ExplorerAutopilot``;
+* :mod:`explorer.kernels`: numba kernels of the per-frame hot spots (votes, ground points,
+  decisions, floods, the lookahead search), each equal to the NumPy formula it replaced.
 """
