@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         log.error("%s", exc)
         return 2
-    log.debug("compiled kernels ready in %.2f s", warm_up(ground_truth))
+    log.debug("compiled kernels ready in %.2f s", warm_up(ground_truth, cls))
     try:
         server = RoverServer(ground_truth, image_folder=args.image_folder,
                              snapshots=args.snapshots, snapshot_every=args.snapshot_every,

@@ -34,11 +34,11 @@ class ReportAutopilot(RoverAutopilot):
         decision_step(self.rover)
 
 
-def warm_up(ground_truth: np.ndarray) -> float:
-    """Run the report's pipeline once on a synthetic frame, so that the compiled kernels
-    (compiled/kernels.py) are compiled or loaded from numba's disk cache now rather than in the
-    first telemetry; returns the seconds it took. Only module-level caches that check
-    their inputs are touched."""
+def warm_up(ground_truth: np.ndarray, autopilot: type | None = None) -> float:
+    """Run an autopilot (default: the report's) on a synthetic frame a few times, so that the
+    compiled kernels it uses (compiled/kernels.py, and e.g. the explorer's explorer/kernels.py)
+    are compiled or loaded from numba's disk cache now rather than in the first telemetry;
+    returns the seconds it took. Only module-level caches that check their inputs are touched."""
     t0 = time.perf_counter()
     frame = np.zeros((160, 320, 3), np.uint8)
     frame[80:, :] = (180, 170, 160)  # some navigable ground
@@ -48,7 +48,9 @@ def warm_up(ground_truth: np.ndarray) -> float:
             "position": "100;100", "pitch": "0", "yaw": "0", "roll": "0", "near_sample": "0",
             "picking_up": "0", "sample_count": "1", "samples_x": "101", "samples_y": "100",
             "image": base64.b64encode(jpeg.tobytes()).decode("ascii")}
-    autopilot = ReportAutopilot.create(ground_truth, name="warm-up")
-    autopilot.step(data, now=0.0)
-    autopilot.step(data, now=0.0)  # the repeated-telemetry path too
+    pilot = (autopilot or ReportAutopilot).create(ground_truth, name="warm-up")
+    pilot.step(data, now=0.0)
+    pilot.step(data, now=0.0)  # the repeated-telemetry path too
+    for k in range(1, 4):  # new frames: mapping, planning and path following
+        pilot.step({**data, "position": f"{100 + 0.1 * k};100", "speed": "0.5"}, now=0.0)
     return time.perf_counter() - t0

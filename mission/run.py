@@ -339,7 +339,7 @@ def run_mission(args: argparse.Namespace) -> dict:
     if args.pace == "realtime":  # as a Unity user's server: compiled before the clock runs
         from autopilots.report import warm_up
 
-        log.debug("compiled kernels ready in %.2f s", warm_up(truth))
+        log.debug("compiled kernels ready in %.2f s", warm_up(truth, autopilot_class(args.autopilot)))
     sock = server.listen("127.0.0.1", 0)
     port = sock.getsockname()[1]
     wsgi = eventlet.spawn(server.serve, sock, stop_signals=())
