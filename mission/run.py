@@ -39,7 +39,7 @@ from autopilots import skip_insets
 from autopilots.registry import autopilot_class, autopilot_options, create_autopilot
 from roversim.simulator import build_world, ground_truth_of
 from server import RoverServer, save_snapshot, start_up
-from roversim.client import add_pace_options
+from roversim.client import add_pace_options, pace_argv, pace_errors
 from server.options import build_parser as server_parser
 
 log = logging.getLogger("mission")
@@ -85,8 +85,7 @@ def sim_command(port: int, args: argparse.Namespace, report_path: Path) -> list[
             cmd += [flag, str(value)]
     if args.start is not None:
         cmd += ["--start", *(str(v) for v in args.start)]
-    if args.pace == "realtime":  # lock-step (the default) passes nothing: its command is unchanged
-        cmd += ["--pace", "realtime", "--speed", str(pace_speed(args))]
+    cmd += pace_argv(args)  # lock-step (the default) passes nothing: its command is unchanged
     if args.verbose:
         cmd.append("-v")
     return cmd
@@ -306,7 +305,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
         "frozen_forever": info["frozen_forever"], "warnings": info["warnings"],
         # lock-step in process: every frame answered; the last frame's telemetries (sent as the
         # simulator stops) are answered by the autopilot but reach no simulator
-        "pace": "lockstep", "speed": None, "frames_rendered": sim.frame,
+        "pace": "lockstep", "speed": None, "chains": 3, "frames_rendered": sim.frame,
         "telemetries_per_frame": round(
             (result["telemetries_sent"] - (0 if result["completed"] else CHAINS)) / max(1, sim.frame), 4),
         "frames_unanswered": 0, "answer_latency_ms_p50": None, "answer_latency_ms_p99": None}
@@ -478,6 +477,7 @@ def mission_report(args: argparse.Namespace, autopilot: Any, sim_report: dict, p
         # pacing (roversim.client): lockstep or realtime, and which frames got answers
         "pace": sim_report.get("pace", getattr(args, "pace", "lockstep")),
         "speed": sim_report.get("speed", pace_speed(args)),
+        "chains": sim_report.get("chains", 3),
         "frames_rendered": int(sim_report.get("frames_rendered",
                                               sim_report.get("frames", progress.get("frames", 0)))),
         "telemetries_per_frame": sim_report.get("telemetries_per_frame"),
@@ -618,11 +618,9 @@ def run_mission_from_args(args: argparse.Namespace) -> int:
         log.error("--pace realtime runs on the wall clock over real sockets, as Unity; the "
                   "in-process mission is lock-step only: drop --in-process")
         return 2
-    if args.speed is not None and args.pace != "realtime":
-        log.error("--speed sets the real-time clock: use it with --pace realtime")
-        return 2
-    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
-        log.error("--speed must be a positive number of simulated seconds per wall second")
+    problem = pace_errors(args)
+    if problem:
+        log.error("%s", problem)
         return 2
     try:
         report = run_mission_inprocess(args) if args.in_process else run_mission(args)

@@ -45,7 +45,8 @@ from typing import Any, Iterator, Sequence
 
 from autopilots.registry import AUTOPILOT_HELP, DEFAULT_AUTOPILOT, autopilot_class
 from mission.task import init_worker, run_one
-from roversim.client import add_pace_options
+from roversim.client import add_pace_options, pace_errors
+from roversim.client import pace_argv as client_pace_argv
 
 log = logging.getLogger("mission.sweep")
 
@@ -255,9 +256,7 @@ def transport_of(args: argparse.Namespace) -> str:
 
 def pace_argv(args: argparse.Namespace) -> list[str]:
     """The ``rover_drive.py --sim`` options of the pace (none in lock-step)."""
-    if getattr(args, "pace", "lockstep") != "realtime":
-        return []
-    return ["--pace", "realtime", "--speed", repr(1.0 if args.speed is None else float(args.speed))]
+    return client_pace_argv(args)
 
 
 def plan_runs(args: argparse.Namespace, worlds: list[WorldSpec]) -> list[Run]:
@@ -485,7 +484,7 @@ def answered_percent(report: dict) -> float | None:
 
 #: extra columns of the run table at ``--pace realtime``: which frames the autopilot answered
 REALTIME_COLUMNS = (
-    ("speed", "speed", 1), ("frames", "frames_rendered", 0),
+    ("speed", "speed", 1), ("chains", "chains", 0), ("frames", "frames_rendered", 0),
     ("unanswered", "frames_unanswered", 0), ("answered%", answered_percent, 1),
     ("ans/frame", "telemetries_per_frame", 2), ("lat_p50", "answer_latency_ms_p50", 1),
     ("lat_p99", "answer_latency_ms_p99", 1),
@@ -619,10 +618,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--pace realtime runs on the wall clock over real sockets, as Unity: use "
                      f"--transport wire (the default with it), not --transport {args.transport} "
                      "(the in-process mission is lock-step only)")
-    if args.speed is not None and args.pace != "realtime":
-        parser.error("--speed sets the real-time clock: use it with --pace realtime")
-    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
-        parser.error("--speed must be a positive number of simulated seconds per wall second")
+    problem = pace_errors(args)
+    if problem:
+        parser.error(problem)
     try:
         parse_seeds(args.seeds)
     except ValueError as exc:

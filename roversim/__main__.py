@@ -133,13 +133,13 @@ def main(argv: list[str] | None = None) -> int:
             if given:
                 print(f"{flag} is a grading option: use it with --grade OUT_DIR", file=sys.stderr)
                 return 3
-    if args.speed is not None and args.pace != "realtime":
-        print("--speed sets the real-time clock: use it with --pace realtime", file=sys.stderr)
+    from .client import pace_errors
+
+    problem = pace_errors(args)
+    if problem:
+        print(problem, file=sys.stderr)
         return 3
     speed = 1.0 if args.speed is None else args.speed
-    if not (math.isfinite(speed) and speed > 0):
-        print("--speed must be a positive number", file=sys.stderr)
-        return 3
 
     if args.grade is not None:
         from .grade import main as grade_main
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     client = SimClient(sim, args.host, args.port, connect_timeout=args.connect_timeout,
                        stall_timeout=args.stall_timeout,
                        predict={"on": True, "off": False}.get(args.predict, "auto"),
-                       pace=args.pace, speed=speed)
+                       pace=args.pace, speed=speed, chains=args.chains or 3)
     try:
         client.connect()
     except ConnectionError as exc:

@@ -98,6 +98,33 @@ def add_pace_options(parser: Any, who: str = "the autopilot") -> None:
     parser.add_argument("--speed", type=float, default=None, metavar="K",
                         help="with --pace realtime: simulated seconds per wall-clock second "
                              "(default 1, as Unity; e.g. 4 for a fast Unity-like check)")
+    parser.add_argument("--chains", type=int, choices=(1, 2, 3), default=None, metavar="N",
+                        help="with --pace realtime: telemetry chains that run at once (default 3, "
+                             "as Unity with the starter server: 'open' twice and the server's "
+                             "connect-time data); 1 or 2 end the others, as a server that sends "
+                             "no connect-time data (2) would see")
+
+
+def pace_errors(args: Any) -> str | None:
+    """What is wrong with ``--pace`` / ``--speed`` / ``--chains`` together, or None."""
+    realtime = getattr(args, "pace", "lockstep") == "realtime"
+    if args.speed is not None and not realtime:
+        return "--speed sets the real-time clock: use it with --pace realtime"
+    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
+        return "--speed must be a positive number of simulated seconds per wall second"
+    if getattr(args, "chains", None) is not None and not realtime:
+        return "--chains is a real-time option: use it with --pace realtime (lock-step runs 3)"
+    return None
+
+
+def pace_argv(args: Any) -> list[str]:
+    """The pace options to pass on to the next command down (none in lock-step)."""
+    if getattr(args, "pace", "lockstep") != "realtime":
+        return []
+    out = ["--pace", "realtime", "--speed", repr(1.0 if args.speed is None else float(args.speed))]
+    if getattr(args, "chains", None) is not None:
+        out += ["--chains", str(args.chains)]
+    return out
 
 #: phases of ``timing_ms_per_frame`` in the report (see the module docstring)
 PHASES = ("dynamics", "render", "telemetry", "callback", "send", "wait", "receive", "handle", "predict",
@@ -336,6 +363,7 @@ class SimClient:
         predict: bool | str = False,
         pace: str = "lockstep",
         speed: float = 1.0,
+        chains: int = 3,
     ) -> None:
         self.sim = sim
         self.url = client_url(host, port)
@@ -355,11 +383,17 @@ class SimClient:
             raise ValueError(f"speed must be a positive number of simulated s per wall s, not {speed!r}")
         self.pace = pace
         self.speed = speed
+        if chains not in (1, 2, 3):
+            raise ValueError(f"chains must be 1, 2 or 3, not {chains!r}")
+        if chains != 3 and pace != "realtime":
+            raise ValueError("chains other than 3 are a real-time option (pace='realtime')")
+        self.chains = chains
         self.ws: _RawWebSocket | None = None
         self._reset_counters()
 
     def _reset_counters(self) -> None:
         self.telemetries_sent = 0
+        self.chains_ended = 0  # answers that got no telemetry because ``chains`` were running
         self.replies = 0  # handled events (data/manual/pickup/fixed_turn)
         self.events_received = 0  # every Socket.IO event, incl. ignored and failing ones
         self.ignored_events: dict[str, int] = {}
@@ -732,6 +766,10 @@ class SimClient:
                 return True
             return False
 
+        def room() -> bool:
+            """Whether one more chain may run (``chains``: fewer than Unity's 3 ends the rest)."""
+            return len(self._outstanding) + deferred < self.chains
+
         # 'open' #1: websocket OnOpen
         send_current()
         try:
@@ -762,7 +800,10 @@ class SimClient:
                 elif pkt.kind == "open":
                     last_msg = pc()
                     # 'open' #2: Engine.IO OPEN packet (HandleOpen)
-                    send_current()
+                    if room():
+                        send_current()
+                    else:
+                        self.chains_ended += 1
                 elif pkt.kind == "close":
                     self.disconnected = True
                     self.stop_reason = "server closed the Engine.IO session"
@@ -771,7 +812,9 @@ class SimClient:
                     last_msg = pc()  # pings do not count as progress
                     self.events_received += 1
                     _, replies = self._handle_event(pkt.name or "", pkt.data, 0, 0)
-                    if replies:
+                    if replies and not room():
+                        self.chains_ended += 1  # a chain beyond ``chains``: no telemetry
+                    elif replies:
                         if self._answer_frame is not None and self._answer_frame == sim.frame:
                             deferred += 1  # one telemetry per chain per frame, as Unity
                             deferred_frame = sim.frame
@@ -866,6 +909,8 @@ class SimClient:
             "frames": sim.frame,
             "fps": sim.fps,
             "telemetries_sent": self.telemetries_sent,
+            "chains": self.chains,
+            "chains_ended": self.chains_ended,
             "replies": self.replies,
             "events_received": self.events_received,
             "ignored_events": dict(self.ignored_events),

@@ -149,6 +149,29 @@ def test_a_fast_server_at_speed_4_is_answered_on_most_frames(world):
     assert report["telemetries_sent"] <= 3 * (report["frames"] + 1)
 
 
+@pytest.mark.parametrize("chains", [1, 2])
+def test_fewer_chains_send_fewer_telemetries(world, chains):
+    """``chains=1`` / ``2``: the other chains end (the second 'open', the connect-time data),
+    so at most that many telemetries are ever in flight, and a 100 ms server answers about
+    ``chains`` times per 100 ms."""
+    server = DelayedServer(0.1)
+    report, _, _ = run_paced(world, server, 3.0, 1.0, chains=chains)
+    assert report["completed"] and report["chains"] == chains
+    assert report["telemetries_sent"] - report["answers"] == chains  # in flight at the end
+    assert report["chains_ended"] == 3 - chains
+    rate = report["answers"] / report["clock_wall_time"]
+    assert 0.6 * 10 * chains <= rate <= 10.5 * chains, rate
+    assert report["telemetries_per_frame"] <= chains / 3 + 0.05
+
+
+def test_chains_other_than_3_are_real_time_only(world):
+    with pytest.raises(ValueError):
+        make_client(world, 1, chains=2)  # lock-step
+    with pytest.raises(ValueError):
+        make_client(world, 1, pace="realtime", chains=4)
+    assert make_client(world, 1, pace="realtime", chains=1).chains == 1
+
+
 def test_the_physics_steps_every_frame_as_in_lockstep(world):
     """The same command from frame 0 on (the connect-time data, then every answer): real time
     and lock-step drive the very same trajectory, frame for frame."""
@@ -188,12 +211,13 @@ def test_rover_drive_sim_realtime_speed_4(tmp_path):
     report_path = tmp_path / "report.json"
     done = subprocess.run(
         [sys.executable, str(REPO / "rover_drive.py"), "--sim", "--no-progress", "--pace",
-         "realtime", "--speed", "4", "--duration", "8", "--snapshots", str(tmp_path / "snap"),
-         "--report", str(report_path)],
+         "realtime", "--speed", "4", "--chains", "2", "--duration", "8", "--snapshots",
+         str(tmp_path / "snap"), "--report", str(report_path)],
         cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     report = json.loads(report_path.read_text())
     assert report["pace"] == "realtime" and report["speed"] == 4.0
+    assert report["chains"] == 2  # passed on to the simulator
     assert report["completed"] and report["sim_time"] == pytest.approx(8.0)
     assert report["frames_rendered"] == report["frames"] == 240
     # the simulator's own clock: simulated over wall time from its frame 0 to its last frame
@@ -224,6 +248,8 @@ def test_realtime_is_refused_in_process_and_speed_without_it(tmp_path):
         assert "--pace realtime" in done.stderr and "--transport wire" in done.stderr
     done = run("-m", "roversim", "--speed", "2", "--duration", "1")
     assert done.returncode == 3 and "--pace realtime" in done.stderr
+    done = run("-m", "roversim", "--chains", "2", "--duration", "1")
+    assert done.returncode == 3 and "--chains" in done.stderr and "--pace realtime" in done.stderr
 
 
 def test_sweep_plans_wire_runs_with_the_pace():
@@ -235,6 +261,9 @@ def test_sweep_plans_wire_runs_with_the_pace():
     runs = sweep.plan_runs(args, sweep.world_specs(args, parser))
     assert [r.transport for r in runs] == ["wire"]  # the default at real time
     assert runs[0].argv[-4:] == ["--pace", "realtime", "--speed", "4.0"]
+    args = parser.parse_args(["--worlds", "default", "--pace", "realtime", "--chains", "1"])
+    assert sweep.plan_runs(args, sweep.world_specs(args, parser))[0].argv[-6:] == \
+        ["--pace", "realtime", "--speed", "1.0", "--chains", "1"]
     lock = parser.parse_args(["--worlds", "default", "--seeds", "0"])
     runs = sweep.plan_runs(lock, sweep.world_specs(lock, parser))
     assert [r.transport for r in runs] == ["in-process"] and "--pace" not in runs[0].argv
