@@ -115,8 +115,11 @@ def test_simulator_reports_connection_failure(tmp_path):
 
 def test_mission_reaches_the_udacity_pass_bar(tmp_path):
     """At least 40 % mapped at 60 % fidelity and one rock located, on the
-    default world with a fixed seed, within PASS_SECONDS simulated seconds."""
-    report, _ = run_mission(tmp_path, "--duration", str(PASS_SECONDS), "--seed", str(PASS_SEED))
+    default world with a fixed seed, within PASS_SECONDS simulated seconds. In process: the wire
+    mission's figures (``test_in_process_mission_gives_the_wire_missions_figures``), 3x faster."""
+    report, _ = run_mission(tmp_path, "--duration", str(PASS_SECONDS), "--seed", str(PASS_SEED),
+                            "--in-process")
+    assert report["in_process"]
     assert report["mapped_percent"] >= 40, report
     assert report["fidelity_percent"] >= 60, report
     assert report["rocks_located"] >= 1, report
