@@ -305,7 +305,7 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
         "frozen_forever": info["frozen_forever"], "warnings": info["warnings"],
         # lock-step in process: every frame answered; the last frame's telemetries (sent as the
         # simulator stops) are answered by the autopilot but reach no simulator
-        "pace": "lockstep", "speed": None, "chains": 3, "frames_rendered": sim.frame,
+        "pace": "lockstep", "speed": None, "chains": CHAINS, "frames_rendered": sim.frame,
         "telemetries_per_frame": round(
             (result["telemetries_sent"] - (0 if result["completed"] else CHAINS)) / max(1, sim.frame), 4),
         "frames_unanswered": 0, "answer_latency_ms_p50": None, "answer_latency_ms_p99": None}

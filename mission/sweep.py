@@ -45,8 +45,7 @@ from typing import Any, Iterator, Sequence
 
 from autopilots.registry import AUTOPILOT_HELP, DEFAULT_AUTOPILOT, autopilot_class
 from mission.task import init_worker, run_one
-from roversim.client import add_pace_options, pace_errors
-from roversim.client import pace_argv as client_pace_argv
+from roversim.client import add_pace_options, pace_argv, pace_errors
 
 log = logging.getLogger("mission.sweep")
 
@@ -252,11 +251,6 @@ def transport_of(args: argparse.Namespace) -> str:
     if args.transport is not None:
         return args.transport
     return "wire" if getattr(args, "pace", "lockstep") == "realtime" else "in-process"
-
-
-def pace_argv(args: argparse.Namespace) -> list[str]:
-    """The ``rover_drive.py --sim`` options of the pace (none in lock-step)."""
-    return client_pace_argv(args)
 
 
 def plan_runs(args: argparse.Namespace, worlds: list[WorldSpec]) -> list[Run]:

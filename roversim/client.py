@@ -393,7 +393,7 @@ class SimClient:
 
     def _reset_counters(self) -> None:
         self.telemetries_sent = 0
-        self.chains_ended = 0  # answers that got no telemetry because ``chains`` were running
+        self.chains_ended = 0  # chains not started ('open' #2, answers) because ``chains`` ran
         self.replies = 0  # handled events (data/manual/pickup/fixed_turn)
         self.events_received = 0  # every Socket.IO event, incl. ignored and failing ones
         self.ignored_events: dict[str, int] = {}

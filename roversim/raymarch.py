@@ -29,8 +29,10 @@ same order, but column by column and only as far as each column needs:
   metres, which can only differ for a point within float32 rounding of a cell edge.
 
 Wall and sky pixels are shaded column by column into colour-table indices (int16); floor
-pixels are shaded afterwards row by row (a row of floor has one depth, so that loop has no
-branch and LLVM vectorises it, gathers included), as the colours are written into the canvas. Canvas frame: the level camera's image ``MARGIN`` px larger
+pixels are shaded afterwards row by row (a row of floor has one depth: a loop without branches
+over contiguous rows, ~16 % faster than shading them in the column walk), as the colours are
+written into the canvas. LLVM vectorises that loop only where it emits gathers for every texel
+lookup; for rocketlake it emits none (gathers are tuned off there), so it runs scalar. Canvas frame: the level camera's image ``MARGIN`` px larger
 on every side, row 0 at the top; world metres, 1 map px = 1 m. ``cache=True``: compiled once per machine into ``__pycache__`` beside this file
 (or ``NUMBA_CACHE_DIR``); later imports load the machine code. ``error_model="numpy"``: no
 division here can be by zero (every divisor is a positive length or depth), so the checks that
@@ -260,8 +262,8 @@ def render_level_canvas(canvas: np.ndarray, zbuf: np.ndarray, need_depth: bool, 
             colour[ch - 1 - j, col] = idx
             if need_depth:
                 zbuf[ch - 1 - j, col] = depth
-    # 3. the floor, row by row: one analytic depth per row, so the loop over its columns has no
-    # branch and compiles to SIMD (gathers); then the colours from the table, row by row
+    # 3. the floor, row by row: one analytic depth per row, a loop over its columns without
+    # branches (see the module docstring); then the colours from the table, row by row
     shade_row = np.empty(canvas.shape[1], np.int16)
     for row in range(ch):
         j = ch - 1 - row
