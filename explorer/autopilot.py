@@ -158,6 +158,7 @@ class ExplorerAutopilot(RoverAutopilot):
     goal_timeout: float = 40.0
     final_approach: float = 2.2
     unreachable_patience: int = 8
+    loose_for: float = 30.0
     turn_weight: float = 10.0
     min_frontier: int = 3
     stale_after: float = 60.0
@@ -195,6 +196,8 @@ class ExplorerAutopilot(RoverAutopilot):
         self.collected = 0
         self.frontiers_left = 0
         self.unreachable_plans = 0
+        self.loose_until = -1  # tick until which plans use the looser map rule
+        self.loose_plans = 0  # times that fallback was taken
         self.frontiers_exhausted = False
         self.searching = False  # looking for missing samples along the wall feet
         self.searched = False  # a search was started at some point
@@ -264,6 +267,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "rocks_seen": len(self.grid.rocks.rocks),
             "rocks_abandoned": sum(r.state == "abandoned" for r in self.grid.rocks.rocks),
             "recoveries": self.recoveries,
+            "loose_plans": self.loose_plans,
             "recovery_steps": dict(collections.Counter(self.recovery.history)),
             "plans": self.plans,
             "frames_mapped": self.grid.frames_used,
@@ -554,7 +558,8 @@ class ExplorerAutopilot(RoverAutopilot):
         self.plans += 1
         rx, ry = int(pose[0]), int(pose[1])
         blocked = self.blocked_until > tick
-        navigable = self.grid.navigable.copy()
+        loose = tick < self.loose_until  # see the fallback below: no frontier reachable
+        navigable = (self.grid.navigable_loose if loose else self.grid.navigable).copy()
         # The rover's own cell and its neighbours (under and beside it, never in the camera's
         # view) are passable unless decided obstacle.
         y0, y1, x0, x1 = max(ry - 1, 0), ry + 2, max(rx - 1, 0), rx + 2
@@ -633,6 +638,21 @@ class ExplorerAutopilot(RoverAutopilot):
             self.unreachable_plans += 1
             self.path = None
             self.backoff_until = tick + int(0.7 * self.fps)
+            return
+        if not fronts and tick >= self.loose_until and self._has_frontier(cells, grid.window):
+            # Still none reachable: the rover's part of the map is cut off from the rest. Either
+            # cells marked blocked while getting unstuck seal a narrow corridor, or a passage it
+            # drove through lost its navigable majority (frames from a pitched body, dark sand at
+            # the wall feet). For ``loose_for`` s, plan on the map's looser rule (navigable at
+            # ``EvidenceGrid.map_ratio``, the one the world map shows) with no cell blocked;
+            # still nothing reachable then, and the frontiers are truly out of reach.
+            log.info("%s: no frontier reachable at %.1f s: planning on the looser map rule with "
+                     "%d blocked cell(s) freed", self.name, self.sim_time, int(np.count_nonzero(blocked)))
+            self.blocked_until[:] = -1
+            self.loose_until = tick + int(self.loose_for * self.fps)
+            self.loose_plans += 1
+            self.unreachable_plans = 0
+            self._plan(tick, pose)
             return
         self.unreachable_plans = 0
         if not fronts:

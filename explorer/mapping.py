@@ -188,6 +188,7 @@ class EvidenceGrid:
         self.frames_used = 0
         self.frames_rejected = 0
         self._navigable: np.ndarray | None = None
+        self._navigable_loose: np.ndarray | None = None
         self._obstacle: np.ndarray | None = None
         # working space of ``add_votes``: a frame's per-cell sums (left zero) and touched cells
         self._scratch = np.zeros((5, size * size))
@@ -225,7 +226,7 @@ class EvidenceGrid:
                   self.seen, self.seen_near, self.seen_close, self.nav, self.obs,
                   self._scratch, self._touched)
         self.frames_used += 1
-        self._navigable = self._obstacle = None
+        self._navigable = self._navigable_loose = self._obstacle = None
         return True
 
     def _add_rock(self, x: float, y: float, c: float, s: float, gx: np.ndarray, gy: np.ndarray,
@@ -255,6 +256,14 @@ class EvidenceGrid:
     def _navigable_by(self, ratio: float) -> np.ndarray:
         """Cells with ``min_pixels`` navigable votes or more, at least ``ratio`` of all votes."""
         return navigable_by(self.nav, self.obs, float(self.min_pixels), float(ratio))
+
+    @property
+    def navigable_loose(self) -> np.ndarray:
+        """bool (size, size) ``[y, x]``: cells navigable by the world map's looser rule
+        (``map_ratio`` of the votes navigable): a superset of ``navigable``."""
+        if self._navigable_loose is None:
+            self._navigable_loose = self._navigable_by(self.map_ratio)
+        return self._navigable_loose
 
     @property
     def obstacle(self) -> np.ndarray:

@@ -548,6 +548,46 @@ def test_a_rover_walled_in_on_its_map_frees_the_cells_around_it():
     assert pilot.path is not None and np.allclose(pilot.path[-1], (10.5, 10.5))
 
 
+def test_a_pocket_cut_off_on_the_map_plans_on_the_looser_rule_not_home():
+    # generate(777) seed 2 went home at 596 s with 75 % mapped: the rover stood in a pocket
+    # whose 3-cell passage north, driven through before, had fallen to 33-35 % navigable votes
+    # (the planning rule needs 40 %), and a whole branch lay beyond it.
+    def pocket(blocked: bool) -> ExplorerAutopilot:
+        pilot = _pilot(loose_for=30.0, fps=30.0)
+        pilot.rover.sample_count = 0
+        g = pilot.grid
+        g.seen_near[:, :] = 1000
+        g.nav[5:12, 5:16] = 1000  # the pocket the rover stands in, fully seen
+        g.nav[12:14, 9:12] = 340  # the passage: navigable by the map's rule, not the planner's
+        g.obs[12:14, 9:12] = 660
+        g.nav[14:24, 5:16] = 1000  # the region beyond, its north side still unseen
+        g.seen_near[24:40, 0:30] = 0
+        g._navigable = g._obstacle = None
+        if blocked:  # and marks from getting unstuck at the pocket's other side
+            pilot.blocked_until[8, 5:16] = 10 ** 6
+        return pilot
+
+    for blocked in (False, True):
+        pilot = pocket(blocked)
+        assert not pilot.grid.navigable[12:14, 9:12].any()
+        assert pilot.grid.navigable_loose[12:14, 9:12].all()
+        pilot.unreachable_plans = pilot.unreachable_patience  # backing off did not help
+        pilot._plan(5, (10.5, 6.5, 90.0))
+        assert pilot.mode == "explore" and pilot.loose_plans == 1
+        assert pilot.path is not None and pilot.goal[1] >= 19  # through the passage, north
+        assert (pilot.blocked_until <= 5).all()
+        # the looser rule holds for loose_for s of plans, then the planner's rule is back
+        pilot._plan(5 + 29 * 30, (10.5, 6.5, 90.0))
+        assert pilot.mode == "explore" and pilot.loose_plans == 1 and pilot.path is not None
+        assert pilot.summary()["loose_plans"] == 1
+    # Nothing beyond the pocket: still out of reach on the looser rule, so home.
+    pilot = pocket(False)
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.unreachable_plans = pilot.unreachable_patience
+    pilot._plan(5, (10.5, 6.5, 90.0))
+    assert pilot.mode == "home"
+
+
 def test_goes_home_at_the_time_budget():
     pilot = _pilot(time_budget=10.0, fps=30.0)
     pilot.clock.tick = 301
