@@ -142,8 +142,9 @@ class RoverAutopilot(Autopilot):
     camera frame once (``perception.segment``; the frame's repeated telemetries reuse it),
     calls ``drive``, sends ``pickup`` when ``rover.send_pickup`` is set and a sample is near
     (the starter's rule), and scores the map and draws the two insets
-    (``create_output_images``; with ``insets`` False it only scores). A subclass implements
-    ``drive``.
+    (``create_output_images``). With ``insets`` False it draws nothing and scores the map only
+    for ``rover.samples_located`` (unless ``reads_samples_located`` is False) and when ``stats``
+    is read. A subclass implements ``drive``.
     """
 
     rover: RoverState
@@ -151,7 +152,9 @@ class RoverAutopilot(Autopilot):
     frames: int = 0
     bad_frames: int = 0
     pickups_sent: int = 0
-    stats: MapStats | None = None
+    # The scores of the map (``stats``), and whether a drive may have changed the map since.
+    _stats: MapStats | None = dataclasses.field(default=None, repr=False)
+    _stats_stale: bool = dataclasses.field(default=False, repr=False)
     # The simulator sends each rendered frame on every chain (3 with Unity):
     # decoding, segmenting and encoding the same image again would give the
     # same result, so the last distinct frame's are kept.
@@ -169,11 +172,26 @@ class RoverAutopilot(Autopilot):
     #: before leaves the scored channels of the map (navigable and rock) as they were: then
     #: ``stats`` scored right after that drive are kept instead of scoring the map again.
     repeat_keeps_scores: ClassVar[bool] = False
+    #: Whether ``drive`` reads ``rover.samples_located`` (the starter keeps it with its
+    #: insets' scores, one telemetry late). A subclass that never reads it sets False: then,
+    #: while nobody looks at the insets, the map is scored only when ``stats`` is read (the
+    #: rate log, the summary, a live view), not on every telemetry. Neither built-in reads it.
+    reads_samples_located: ClassVar[bool] = True
     # The last drive's frame and pose, and whether ``stats`` were scored right after it.
     _last_drive: "tuple[Frame, tuple] | None" = dataclasses.field(default=None, repr=False)
     _scored_last_drive: bool = dataclasses.field(default=False, repr=False)
     _fps_frames: int = 0
     _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
+
+    @property
+    def stats(self) -> MapStats | None:
+        """``map_statistics`` of ``rover.worldmap`` as the last drive left it (None before the
+        first answer): scored when read, once per change of the map."""
+        if self._stats_stale:
+            Rover = self.rover
+            self._stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
+            self._stats_stale = False
+        return self._stats
 
     @classmethod
     def create(cls, ground_truth: np.ndarray, name: str = "rover", **options: Any) -> "RoverAutopilot":
@@ -215,6 +233,8 @@ class RoverAutopilot(Autopilot):
                 and self._last_drive[0] is last and self._last_drive[1] == drive[1]
             self._last_drive, self._scored_last_drive = drive, False
             self.drive(telemetry, last)
+            if not (repeat and self.repeat_keeps_scores and self._stats is not None):
+                self._stats_stale = True  # the map may have changed: scored when read
             pickup = Rover.send_pickup and telemetry.near_sample and not telemetry.picking_up
             Rover.send_pickup = False
             if pickup:
@@ -222,8 +242,6 @@ class RoverAutopilot(Autopilot):
                 self.telemetry = telemetry
                 log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
                 return "pickup", {}
-            if not (repeat and self.repeat_keeps_scores and self.stats is not None):
-                self.stats = map_statistics(Rover.worldmap, Rover.ground_truth, Rover.samples_pos)
             self._scored_last_drive = True
             if self.insets:
                 if last.vision_b64 is None:  # the vision image depends on the segmentation alone
@@ -232,7 +250,8 @@ class RoverAutopilot(Autopilot):
                                                       map_jpeg=self.map_jpeg)
             else:  # nobody sees them: no map view, no JPEGs (create_output_images' side effect only)
                 inset1 = inset2 = ""
-                Rover.samples_located = self.stats.located
+                if self.reads_samples_located:
+                    Rover.samples_located = self.stats.located
             self.telemetry = telemetry
             return "data", data_payload(Rover.throttle, Rover.brake, Rover.steer, inset1, inset2)
         except Exception:  # a bug must not stall the simulator

@@ -27,6 +27,8 @@ class ReportAutopilot(RoverAutopilot):
     # the same world cells again, which leaves the navigable and rock channels as they were
     # (only obstacle evidence grows), so the scores are the last ones.
     repeat_keeps_scores = True
+    # Neither perception_step nor decision_step reads rover.samples_located.
+    reads_samples_located = False
 
     def drive(self, telemetry: Telemetry, frame: Frame) -> None:
         """``perception_step`` (with the frame's cached segmentation), then ``decision_step``."""

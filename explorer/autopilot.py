@@ -147,6 +147,8 @@ class ExplorerAutopilot(RoverAutopilot):
     OPTIONS = ("fps", "time_budget")  # from the command line (autopilots.registry)
     # A repeated telemetry (same frame and pose) never touches the map: its scores are kept.
     repeat_keeps_scores: ClassVar[bool] = True
+    # Its decisions never read rover.samples_located (the map's rocks are its own).
+    reads_samples_located: ClassVar[bool] = False
 
     fps: float = 30.0
     chains: int = 3

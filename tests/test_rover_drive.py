@@ -461,3 +461,43 @@ def test_a_second_server_on_a_taken_port_exits_with_a_clear_error(tmp_path, grou
         client.ws.close()
     finally:
         first.stop()
+
+
+def test_without_insets_the_map_is_scored_only_when_read_unless_drive_reads_samples_located(
+        ground_truth_png, monkeypatch):
+    """Nobody sees the insets in a sweep: an autopilot whose drive never reads
+    ``rover.samples_located`` has its map scored only when ``stats`` is read (then from the map
+    as its last drive left it); one that may read it still gets it on every telemetry."""
+    from supporting_functions import load_ground_truth, map_statistics
+
+    calls = []
+
+    def counting(*args):
+        calls.append(1)
+        return map_statistics(*args)
+
+    monkeypatch.setattr(autopilot_base, "map_statistics", counting)
+
+    class Painter(ReportAutopilot):
+        def drive(self, telemetry, frame):
+            rover = self.rover
+            rover.worldmap[100, 60 + self.frames, 2] = 255  # one new navigable cell each time
+            rover.throttle, rover.brake, rover.steer = 0.5, 0, 1.0
+
+    class Reader(Painter):
+        reads_samples_located = True
+
+    truth = load_ground_truth(ground_truth_png)
+    image = jpeg_b64(corridor_frame())
+    for cls, per_telemetry in ((Painter, False), (Reader, True)):
+        calls.clear()
+        pilot = cls.create(truth)
+        pilot.insets = False
+        for i in range(5):
+            event, payload = pilot.step(telemetry(image, x=99.7 + i), now=1.0 + i)
+            assert event == "data" and payload["inset_image1"] == ""
+        assert len(calls) == (5 if per_telemetry else 0)
+        expected = map_statistics(pilot.rover.worldmap, pilot.rover.ground_truth, pilot.rover.samples_pos)
+        assert pilot.stats == expected and pilot.summary()["mapped_percent"] == expected.mapped
+        assert len(calls) == (5 if per_telemetry else 1)  # scored once, then kept
+        assert pilot.stats == expected and len(calls) == (5 if per_telemetry else 1)
