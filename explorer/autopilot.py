@@ -311,14 +311,14 @@ class ExplorerAutopilot(RoverAutopilot):
             self.start_pose = pose
         if new_frame:
             _, nav, obstacles, rock = frame.segmentation
-            # The vision inset (obstacles red, rock green, navigable blue), as the report's shows.
-            vision = getattr(frame.segmentation, "vision_image", None)
-            if vision is not None:
-                np.copyto(rover.vision_image, vision)
-            else:
-                rover.vision_image[:, :, 0] = obstacles * 255
-                rover.vision_image[:, :, 1] = rock * 255
-                rover.vision_image[:, :, 2] = nav * 255
+            if self.insets:  # the vision inset (obstacles red, rock green, navigable blue)
+                vision = getattr(frame.segmentation, "vision_image", None)
+                if vision is not None:
+                    np.copyto(rover.vision_image, vision)
+                else:
+                    rover.vision_image[:, :, 0] = obstacles * 255
+                    rover.vision_image[:, :, 1] = rock * 255
+                    rover.vision_image[:, :, 2] = nav * 255
             self.grid.update(rover.pos, rover.yaw, rover.pitch, rover.roll, nav, obstacles, rock, tick)
             self.grid.write_worldmap(rover.worldmap)
         self._prev_frame, self._prev_pose = frame, pose
