@@ -154,7 +154,9 @@ class EvidenceGrid:
     votes needed before a cell is decided either way.
     ``rock_range``: m, rock pixels farther than this are not used. ``seen_near`` / ``seen_close``
     count the pixels from within ``near_range`` / ``close_range`` m (what is known closely
-    enough to stop exploring it / to have looked for samples there).
+    enough to stop exploring it / to have looked for samples there). ``glimpse_pixels``: a cell
+    not navigable with this many navigable votes or more (sand glimpsed, e.g. a passage seen
+    past a bend) is known only once seen from within ``close_range`` (``known``).
     """
 
     def __init__(self, size: int = WORLD_SIZE, max_range: float = 10.0, max_tilt: float = 2.0,
@@ -162,7 +164,8 @@ class EvidenceGrid:
                  map_ratio: float = 0.25,
                  rock_max_tilt: float = 2.0, rock_min_pixels: int = 3,
                  tilt_range: float = 6.0, obstacle_range: float = 4.0,
-                 near_range: float = 5.0, close_range: float = 4.0, projection=None) -> None:
+                 near_range: float = 7.0, close_range: float = 4.0, glimpse_pixels: float = 30.0,
+                 projection=None) -> None:
         self.size = size
         self.max_range = max_range
         self.max_tilt = max_tilt
@@ -176,6 +179,7 @@ class EvidenceGrid:
         self.obstacle_range = obstacle_range
         self.near_range = near_range
         self.close_range = close_range
+        self.glimpse_pixels = glimpse_pixels
         # Where the top-down pixels lie on the ground: the Unity camera's true geometry, for the
         # body's attitude (explorer.ground), not the standard warp's 10 px per metre.
         self.projection = GroundProjection() if projection is None else projection
@@ -272,12 +276,16 @@ class EvidenceGrid:
             self._obstacle = (self.obs >= self.min_pixels) & ~self.navigable
         return self._obstacle
 
-    def known(self, min_seen: float = 60.0) -> np.ndarray:
+    def known(self, min_seen: float = 60.0, min_close: float = 50.0) -> np.ndarray:
         """Cells with nothing more to learn: decided navigable (navigable pixels are right at
-        any range), or covered with ``min_seen`` pixels from within ``near_range`` m (far
-        obstacle pixels are often floor hidden behind a bend or darkened by distance, so a far
-        "obstacle" is still worth a closer look)."""
-        return self.navigable | (self.seen_near >= min_seen)
+        any range), or covered with ``min_seen`` pixels from within ``near_range`` m. Far
+        obstacle pixels are often floor hidden behind a bend or darkened by distance, so a cell
+        with ``glimpse_pixels`` navigable votes or more (sand glimpsed, not enough to decide it)
+        needs ``min_close`` pixels from within ``close_range`` m too: a side passage seen
+        obliquely from the corridor is looked at from close, a plain wall (no sand votes) is
+        known from ``near_range``."""
+        glimpsed = (self.nav >= self.glimpse_pixels) & (self.seen_close < min_close)
+        return self.navigable | ((self.seen_near >= min_seen) & ~glimpsed)
 
     def write_worldmap(self, worldmap: np.ndarray) -> None:
         """Write the decisions into the starter's world map, in place.

@@ -109,6 +109,24 @@ def test_the_reported_map_takes_wall_foot_sand_that_planning_keeps_clear_of():
     assert worldmap[100, 103, 2] == 0 and worldmap[100, 103, 0] == 255
 
 
+def test_known_from_7_m_but_glimpsed_sand_only_from_close():
+    """A plain wall (obstacle votes only) seen from within near_range (7 m) is known; a cell
+    with some sand votes, too few to decide it navigable (a side passage seen past a bend; on the
+    default world, seed 1, one led to a sample), is known only once seen from within 4 m."""
+    grid = _grid()
+    assert grid.near_range == 7.0 and grid.close_range == 4.0
+    grid.seen_near[10, 10:13] = 500  # all three seen from 5-7 m, none from close
+    grid.obs[10, 10:13] = 500
+    grid.nav[10, 11] = 40  # sand glimpsed: 40 of 540 votes, not navigable
+    grid.nav[10, 12] = 1000  # enough sand: navigable
+    assert not grid.navigable[10, 11] and grid.navigable[10, 12]
+    known = grid.known()
+    assert known[10, 10] and not known[10, 11] and known[10, 12]
+    grid.seen_close[10, 11] = 60  # looked at from close: nothing more to learn
+    assert grid.known()[10, 11]
+    assert not grid.known()[20, 20]  # never seen
+
+
 def test_evidence_grid_rejects_tilted_frames():
     grid = _grid(max_tilt=1.0)
     nav, obs, rock = _masks("nav")
@@ -560,6 +578,7 @@ def test_a_pocket_cut_off_on_the_map_plans_on_the_looser_rule_not_home():
         g.nav[5:12, 5:16] = 1000  # the pocket the rover stands in, fully seen
         g.nav[12:14, 9:12] = 340  # the passage: navigable by the map's rule, not the planner's
         g.obs[12:14, 9:12] = 660
+        g.seen_close[12:14, 9:12] = 1000  # and looked at from close
         g.nav[14:24, 5:16] = 1000  # the region beyond, its north side still unseen
         g.seen_near[24:40, 0:30] = 0
         g._navigable = g._obstacle = None
