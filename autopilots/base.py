@@ -177,9 +177,8 @@ class RoverAutopilot(Autopilot):
     #: while nobody looks at the insets, the map is scored only when ``stats`` is read (the
     #: rate log, the summary, a live view), not on every telemetry. Neither built-in reads it.
     reads_samples_located: ClassVar[bool] = True
-    # The last drive's frame and pose, and whether ``stats`` were scored right after it.
+    # The last drive's frame and pose (a drive on the same ones is a repeat).
     _last_drive: "tuple[Frame, tuple] | None" = dataclasses.field(default=None, repr=False)
-    _scored_last_drive: bool = dataclasses.field(default=False, repr=False)
     _fps_frames: int = 0
     _fps_t0: float = dataclasses.field(default_factory=time.monotonic)
 
@@ -229,12 +228,12 @@ class RoverAutopilot(Autopilot):
                 last = self.last_frame = Frame((data["image"], telemetry.img, telemetry.jpeg),
                                                  segment(telemetry.img))
             drive = (last, (Rover.pos, Rover.yaw))
-            repeat = self._scored_last_drive and self._last_drive is not None \
-                and self._last_drive[0] is last and self._last_drive[1] == drive[1]
-            self._last_drive, self._scored_last_drive = drive, False
+            repeat = self._last_drive is not None and self._last_drive[0] is last \
+                and self._last_drive[1] == drive[1]
+            self._last_drive = drive
+            if not (repeat and self.repeat_keeps_scores):
+                self._stats_stale = True  # this drive may change the map: scored when read
             self.drive(telemetry, last)
-            if not (repeat and self.repeat_keeps_scores and self._stats is not None):
-                self._stats_stale = True  # the map may have changed: scored when read
             pickup = Rover.send_pickup and telemetry.near_sample and not telemetry.picking_up
             Rover.send_pickup = False
             if pickup:
@@ -242,7 +241,6 @@ class RoverAutopilot(Autopilot):
                 self.telemetry = telemetry
                 log.info("%s: picking up the sample near (%.1f, %.1f)", self.name, *Rover.pos)
                 return "pickup", {}
-            self._scored_last_drive = True
             if self.insets:
                 if last.vision_b64 is None:  # the vision image depends on the segmentation alone
                     last.vision_b64 = encode_jpeg_b64(Rover.vision_image)
