@@ -136,7 +136,8 @@ class ExplorerAutopilot(RoverAutopilot):
     home whatever is left; ``replan_every`` ticks between replans; ``arrive`` m from the start
     that counts as home; ``approach_timeout`` s before a rock is given up for now (a rock seen
     is tried again, from another side, while time remains: at most ``rock_attempts`` times);
-    ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up.
+    ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up;
+    ``loose_for`` s of planning on the world map's looser rule once no frontier is reachable.
 
     Stopping rule: with every sample in, exploring stops once the map has grown by less than
     ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
