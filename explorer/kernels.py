@@ -78,7 +78,8 @@ def nearest_rock_pixel(rock, pixels, dist, rock_range):
 @compiled()
 def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
               near_range, close_range, obstacle_range,
-              seen, seen_near, seen_close, nav_votes, obs_votes, scratch, touched):
+              seen, seen_near, seen_close, nav_votes, obs_votes, scratch, touched,
+              half_nav, half_obs, half_scratch, half_touched):
     """One frame's votes into the evidence grid, in place (``EvidenceGrid.update``).
 
     Ground points ``gx``, ``gy`` (m, rover frame, x forward, y left), ``dist`` (m from the
@@ -95,8 +96,14 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
     zero, left zero), then added once to the float32 grids (``float32(float64(grid) +
     sum)``). ``touched`` (int64, at least ``pixels.size`` long) is working space. The grids
     are (size, size) float32 ``[y, x]``. Returns the number of voting pixels.
+
+    The same navigable and obstacle votes go, summed the same way, to the half-metre grids
+    ``half_nav`` and ``half_obs`` ((2 size, 2 size) float32 ``[y, x]``: sub-cell
+    (int(2 wx), int(2 wy))), with ``half_scratch`` ((3, 4 size * size) float64, all zero, left
+    zero: per sub-cell count, navigable, obstacle) and ``half_touched`` (as ``touched``).
     """
     n_touched = 0
+    n_half = 0
     voters = 0
     for i in range(pixels.size):
         d = dist[i]
@@ -107,11 +114,16 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
         if not (wx >= 0 and wx < size and wy >= 0 and wy < size):
             continue
         cell = np.int64(wy) * size + np.int64(wx)
+        half = np.int64(2.0 * wy) * (2 * size) + np.int64(2.0 * wx)
         voters += 1
         if scratch[0, cell] == 0.0:
             touched[n_touched] = cell
             n_touched += 1
         scratch[0, cell] += 1.0
+        if half_scratch[0, half] == 0.0:
+            half_touched[n_half] = half
+            n_half += 1
+        half_scratch[0, half] += 1.0
         if d <= near_range:
             scratch[1, cell] += 1.0
         if d <= close_range:
@@ -119,9 +131,20 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
         p = pixels[i]
         if nav[p] != 0:
             scratch[3, cell] += 1.0
+            half_scratch[1, half] += 1.0
         if obstacles[p] != 0:
             q = obstacle_range / max(d, 1e-3)
-            scratch[4, cell] += min(1.0, q * q)
+            w = min(1.0, q * q)
+            scratch[4, cell] += w
+            half_scratch[2, half] += w
+    for k in range(n_half):
+        half = half_touched[k]
+        hy = half // (2 * size)
+        hx = half - hy * (2 * size)
+        half_nav[hy, hx] = np.float32(np.float64(half_nav[hy, hx]) + half_scratch[1, half])
+        half_obs[hy, hx] = np.float32(np.float64(half_obs[hy, hx]) + half_scratch[2, half])
+        for j in range(3):
+            half_scratch[j, half] = 0.0
     for k in range(n_touched):
         cell = touched[k]
         cy = cell // size
@@ -157,20 +180,38 @@ def navigable_by(nav_votes, obs_votes, min_pixels, ratio):
     return out
 
 
+@compiled(inline="always")
+def _half_sand(half_nav, half_obs, iy, ix, min_pixels, ratio):
+    """Whether at least two of cell (ix, iy)'s four half-metre sub-cells pass the navigable
+    rule (``_navigable`` with ``min_pixels``, ``ratio``, float32): half the cell is sand."""
+    count = 0
+    for dy in range(2):
+        for dx in range(2):
+            if _navigable(half_nav[2 * iy + dy, 2 * ix + dx], half_obs[2 * iy + dy, 2 * ix + dx],
+                          min_pixels, ratio):
+                count += 1
+    return count >= 2
+
+
 @compiled()
-def write_worldmap(nav_votes, obs_votes, min_pixels, ratio, worldmap):
+def write_worldmap(nav_votes, obs_votes, min_pixels, ratio, half_nav, half_obs, half_min_pixels,
+                   half_ratio, worldmap):
     """The world map's channels from the vote grids, in place (``EvidenceGrid.write_worldmap``
-    without the rocks): ``worldmap[y, x]`` (float32) = (255 if obstacle, 0, 255 if navigable)
-    with navigable by ``ratio`` and obstacle = ``obs >= min_pixels`` and not navigable."""
+    without the rocks): ``worldmap[y, x]`` (float32) = (255 if obstacle, 0, 255 if navigable).
+    Navigable: by ``ratio`` (``_navigable``), or half the cell sand on the half-metre grids
+    (``_half_sand`` with ``half_min_pixels``, ``half_ratio``); obstacle: ``obs >= min_pixels``
+    and not navigable."""
     m = np.float32(min_pixels)
     r = np.float32(ratio)
+    hm = np.float32(half_min_pixels)
+    hr = np.float32(half_ratio)
     full = np.float32(255.0)
     zero = np.float32(0.0)
     for iy in range(nav_votes.shape[0]):
         for ix in range(nav_votes.shape[1]):
             nv = nav_votes[iy, ix]
             ov = obs_votes[iy, ix]
-            mapped = _navigable(nv, ov, m, r)
+            mapped = _navigable(nv, ov, m, r) or _half_sand(half_nav, half_obs, iy, ix, hm, hr)
             worldmap[iy, ix, 0] = full if (ov >= m and not mapped) else zero
             worldmap[iy, ix, 1] = zero
             worldmap[iy, ix, 2] = full if mapped else zero

@@ -157,6 +157,12 @@ class EvidenceGrid:
     enough to stop exploring it / to have looked for samples there). ``glimpse_pixels``: a cell
     not navigable with this many navigable votes or more (sand glimpsed, e.g. a passage seen
     past a bend) is known only once seen from within ``close_range`` (``known``).
+
+    ``half_nav`` / ``half_obs`` hold the same votes per half-metre sub-cell ((2 size, 2 size),
+    ``[y, x]``), for the world map only: a cell is navigable there too when two of its four
+    sub-cells have ``half_min_pixels`` navigable votes and ``half_ratio`` of their votes
+    navigable. Half the cell is sand: a cell beside a thin wall, whose other half lies in the
+    dark sand of the wall's foot, seen as obstacle by the colour threshold.
     """
 
     def __init__(self, size: int = WORLD_SIZE, max_range: float = 10.0, max_tilt: float = 2.0,
@@ -165,6 +171,7 @@ class EvidenceGrid:
                  rock_max_tilt: float = 2.0, rock_min_pixels: int = 3,
                  tilt_range: float = 6.0, obstacle_range: float = 4.0,
                  near_range: float = 7.0, close_range: float = 4.0, glimpse_pixels: float = 30.0,
+                 half_min_pixels: float = 5.0, half_ratio: float = 0.15,
                  projection=None) -> None:
         self.size = size
         self.max_range = max_range
@@ -180,6 +187,8 @@ class EvidenceGrid:
         self.near_range = near_range
         self.close_range = close_range
         self.glimpse_pixels = glimpse_pixels
+        self.half_min_pixels = half_min_pixels
+        self.half_ratio = half_ratio
         # Where the top-down pixels lie on the ground: the Unity camera's true geometry, for the
         # body's attitude (explorer.ground), not the standard warp's 10 px per metre.
         self.projection = GroundProjection() if projection is None else projection
@@ -188,6 +197,8 @@ class EvidenceGrid:
         self.seen = np.zeros((size, size), np.float32)
         self.seen_near = np.zeros((size, size), np.float32)
         self.seen_close = np.zeros((size, size), np.float32)
+        self.half_nav = np.zeros((2 * size, 2 * size), np.float32)
+        self.half_obs = np.zeros((2 * size, 2 * size), np.float32)
         self.rocks = RockCatalog()
         self.frames_used = 0
         self.frames_rejected = 0
@@ -197,6 +208,8 @@ class EvidenceGrid:
         # working space of ``add_votes``: a frame's per-cell sums (left zero) and touched cells
         self._scratch = np.zeros((5, size * size))
         self._touched = np.empty(len(self.projection.pixels), np.int64)
+        self._half_scratch = np.zeros((3, 4 * size * size))
+        self._half_touched = np.empty(len(self.projection.pixels), np.int64)
 
     # ------------------------------------------------------------------ updates
     def update(self, pos: tuple[float, float], yaw: float, pitch: float, roll: float,
@@ -223,12 +236,14 @@ class EvidenceGrid:
         # navigable when the pixel is, and an obstacle pixel's weight: far obstacle pixels are
         # often floor (darker with distance, or hidden behind a wall), so they weigh
         # (obstacle_range / d)^2 beyond obstacle_range; far navigable pixels are rarely wrong
-        # and weigh 1. (The votes of a frame are summed per cell, then added to the grid.)
+        # and weigh 1. (The votes of a frame are summed per cell, then added to the grid.) The
+        # navigable and obstacle votes go to the half-metre sub-cells' grids too.
         add_votes(gx, gy, dist, self.projection.pixels, _flat_mask(nav), _flat_mask(obstacles),
                   x, y, c, s, float(reach), self.size, float(self.near_range),
                   float(self.close_range), float(self.obstacle_range),
                   self.seen, self.seen_near, self.seen_close, self.nav, self.obs,
-                  self._scratch, self._touched)
+                  self._scratch, self._touched,
+                  self.half_nav, self.half_obs, self._half_scratch, self._half_touched)
         self.frames_used += 1
         self._navigable = self._navigable_loose = self._obstacle = None
         return True
@@ -291,10 +306,13 @@ class EvidenceGrid:
         """Write the decisions into the starter's world map, in place.
 
         ``worldmap`` is (size, size, 3) float32 ``[y, x, (obstacle, rock, navigable)]``: 255 on
-        obstacle / rock / navigable cells (navigable by ``map_ratio``), 0 elsewhere (scored by
+        obstacle / rock / navigable cells (navigable by ``map_ratio``, or half the cell sand on
+        the half-metre grids), 0 elsewhere (scored by
         ``supporting_functions.map_statistics``, drawn by ``map_view``).
         """
-        write_worldmap(self.nav, self.obs, float(self.min_pixels), float(self.map_ratio), worldmap)
+        write_worldmap(self.nav, self.obs, float(self.min_pixels), float(self.map_ratio),
+                       self.half_nav, self.half_obs, float(self.half_min_pixels),
+                       float(self.half_ratio), worldmap)
         for rock in self.rocks.rocks:
             if rock.sightings >= 2 and rock.state != "abandoned":
                 cx = min(max(int(rock.x), 0), self.size - 1)

@@ -103,10 +103,30 @@ def test_the_reported_map_takes_wall_foot_sand_that_planning_keeps_clear_of():
     worldmap = np.zeros((WORLD_SIZE, WORLD_SIZE, 3), np.float32)
     grid.write_worldmap(worldmap)
     assert worldmap[100, 103, 2] == 255 and worldmap[100, 103, 0] == 0
-    for _ in range(2):  # 1 in 5: an obstacle on both
+    for _ in range(5):  # 1 in 8 (in every sub-cell too): an obstacle on both
         grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *_masks("obs"))
     grid.write_worldmap(worldmap)
     assert worldmap[100, 103, 2] == 0 and worldmap[100, 103, 0] == 255
+
+
+def test_the_reported_map_takes_a_cell_half_sand_beside_a_thin_wall():
+    """A cell whose far half lies in the dark sand at a thin wall's foot (seen as obstacle):
+    10 % of its votes navigable, under map_ratio. Two of its half-metre sub-cells mostly sand
+    make it navigable on the world map (half the cell is floor); one does not."""
+    grid = _grid()
+    worldmap = np.zeros((WORLD_SIZE, WORLD_SIZE, 3), np.float32)
+    grid.nav[100, 103], grid.obs[100, 103] = 100, 900
+    grid.half_nav[200, 206], grid.half_obs[200, 206] = 50, 100  # the near half: sand
+    grid.half_obs[200:202, 207] = 350  # the far half: the dark foot
+    grid.write_worldmap(worldmap)
+    assert worldmap[100, 103, 2] == 0 and worldmap[100, 103, 0] == 255  # one sub-cell of four
+    grid.half_nav[201, 206], grid.half_obs[201, 206] = 50, 100
+    grid.write_worldmap(worldmap)
+    assert worldmap[100, 103, 2] == 255 and worldmap[100, 103, 0] == 0
+    assert not grid.navigable[100, 103] and not grid.navigable_loose[100, 103]  # planning: no
+    grid.half_obs[201, 206] = 300  # 14 % sand: under half_ratio
+    grid.write_worldmap(worldmap)
+    assert worldmap[100, 103, 2] == 0
 
 
 def test_known_from_7_m_but_glimpsed_sand_only_from_close():

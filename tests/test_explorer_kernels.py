@@ -47,14 +47,22 @@ def reference_votes(grid: mapping.EvidenceGrid, x, y, c, s, reach, gx, gy, dist,
     obs_weight = np.minimum(1.0, (grid.obstacle_range / np.maximum(d[obs_px], 1e-3)) ** 2)
     grid.nav += np.bincount(cells[nav_px], minlength=n).reshape(shape)
     grid.obs += np.bincount(cells[obs_px], weights=obs_weight, minlength=n).reshape(shape)
+    halves = (2 * wy).astype(np.int64) * (2 * grid.size) + (2 * wx).astype(np.int64)
+    h, half_shape = 4 * n, (2 * grid.size, 2 * grid.size)
+    grid.half_nav += np.bincount(halves[nav_px], minlength=h).reshape(half_shape)
+    grid.half_obs += np.bincount(halves[obs_px], weights=obs_weight, minlength=h).reshape(half_shape)
 
 
 def reference_navigable_by(nav, obs, min_pixels, ratio):
     return (nav >= min_pixels) & (nav >= ratio * (nav + obs))
 
 
-def reference_worldmap(nav, obs, min_pixels, ratio, worldmap):
-    mapped = reference_navigable_by(nav, obs, min_pixels, ratio)
+def reference_worldmap(nav, obs, min_pixels, ratio, half_nav, half_obs, half_min_pixels,
+                       half_ratio, worldmap):
+    half_sand = reference_navigable_by(half_nav, half_obs, half_min_pixels, half_ratio)
+    size = nav.shape[0]
+    mapped = reference_navigable_by(nav, obs, min_pixels, ratio) | \
+        (half_sand.reshape(size, 2, size, 2).sum(axis=(1, 3)) >= 2)
     worldmap[:, :, 0] = ((obs >= min_pixels) & ~mapped) * np.float32(255)
     worldmap[:, :, 2] = mapped * np.float32(255)
     worldmap[:, :, 1] = 0
@@ -122,9 +130,12 @@ def test_update_votes_equal_numpy_over_frames(density):
         reach = min(ref.max_range, ref.tilt_range / tilt if tilt > 0 else math.inf)
         c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
         reference_votes(ref, pos[0], pos[1], c, s, reach, gx, gy, dist, nav, obs)
-        for name in ("seen", "seen_near", "seen_close", "nav", "obs"):
+        for name in ("seen", "seen_near", "seen_close", "nav", "obs", "half_nav", "half_obs"):
             np.testing.assert_array_equal(getattr(grid, name), getattr(ref, name), err_msg=name)
-    assert not grid._scratch.any()
+    assert not grid._scratch.any() and not grid._half_scratch.any()
+    if density:  # every navigable vote in one of the cell's four sub-cells
+        np.testing.assert_allclose(grid.half_nav.reshape(WORLD_SIZE, 2, WORLD_SIZE, 2).sum(axis=(1, 3)),
+                                   grid.nav)
 
 
 def test_update_votes_with_the_standard_projection_and_bool_masks():
@@ -137,7 +148,7 @@ def test_update_votes_with_the_standard_projection_and_bool_masks():
         gx, gy, dist = ref.projection.ground()
         c, s = math.cos(math.radians(40.0 * k)), math.sin(math.radians(40.0 * k))
         reference_votes(ref, 60.0 + k, 70.0, c, s, ref.max_range, gx, gy, dist, nav, obs)
-    for name in ("seen", "seen_near", "seen_close", "nav", "obs"):
+    for name in ("seen", "seen_near", "seen_close", "nav", "obs", "half_nav", "half_obs"):
         np.testing.assert_array_equal(getattr(grid, name), getattr(ref, name), err_msg=name)
 
 
@@ -159,12 +170,12 @@ def test_nearest_rock_pixel_equals_numpy(density):
 
 
 # --------------------------------------------------------------------------- decisions
-def _vote_grids(rng):
+def _vote_grids(rng, size=WORLD_SIZE, tie=20.0):
     """Random float32 vote grids with many ties of the rules (small integer votes)."""
-    nav = rng.integers(0, 60, (WORLD_SIZE, WORLD_SIZE)).astype(np.float32)
-    obs = rng.integers(0, 60, (WORLD_SIZE, WORLD_SIZE)).astype(np.float32)
-    obs[::3] += rng.random((len(obs[::3]), WORLD_SIZE)).astype(np.float32) * 7
-    nav[::7] = 20.0
+    nav = rng.integers(0, 60, (size, size)).astype(np.float32)
+    obs = rng.integers(0, 60, (size, size)).astype(np.float32)
+    obs[::3] += rng.random((len(obs[::3]), size)).astype(np.float32) * 7
+    nav[::7] = tie
     return nav, obs
 
 
@@ -177,9 +188,14 @@ def test_navigable_by_and_worldmap_equal_numpy(min_pixels, ratio):
                                   reference_navigable_by(nav, obs, min_pixels, ratio))
     got = np.full((WORLD_SIZE, WORLD_SIZE, 3), 7.0, np.float32)
     expected = np.full((WORLD_SIZE, WORLD_SIZE, 3), 7.0, np.float32)
-    kernels.write_worldmap(nav, obs, float(min_pixels), ratio, got)
-    reference_worldmap(nav, obs, min_pixels, ratio, expected)
-    np.testing.assert_array_equal(got, expected)
+    half_nav, half_obs = _vote_grids(rng, 2 * WORLD_SIZE, tie=5.0)
+    half_nav /= 6  # sparser than the cells: some sub-cells pass, some do not
+    for half_min, half_ratio in ((5.0, 0.15), (min_pixels, ratio)):
+        kernels.write_worldmap(nav, obs, float(min_pixels), ratio, half_nav, half_obs, half_min,
+                               half_ratio, got)
+        reference_worldmap(nav, obs, min_pixels, ratio, half_nav, half_obs, half_min, half_ratio,
+                           expected)
+        np.testing.assert_array_equal(got, expected)
 
 
 def test_grid_decisions_equal_numpy_after_a_mission_like_run():
@@ -193,7 +209,8 @@ def test_grid_decisions_equal_numpy_after_a_mission_like_run():
     worldmap = np.zeros((WORLD_SIZE, WORLD_SIZE, 3), np.float32)
     expected = np.zeros_like(worldmap)
     grid.write_worldmap(worldmap)
-    reference_worldmap(grid.nav, grid.obs, grid.min_pixels, grid.map_ratio, expected)
+    reference_worldmap(grid.nav, grid.obs, grid.min_pixels, grid.map_ratio, grid.half_nav,
+                       grid.half_obs, grid.half_min_pixels, grid.half_ratio, expected)
     for rock in grid.rocks.rocks:
         if rock.sightings >= 2 and rock.state != "abandoned":
             expected[min(max(int(rock.y), 0), 199), min(max(int(rock.x), 0), 199), 1] = 255
