@@ -139,6 +139,13 @@ class ExplorerAutopilot(RoverAutopilot):
     ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up;
     ``loose_for`` s of planning on the world map's looser rule once no frontier is reachable.
 
+    Exploring goes in two rounds. The first takes every cell seen from within
+    ``EvidenceGrid.near_range`` m for known. When its frontiers run out, the second looks
+    closer: a cell with sand glimpsed (``EvidenceGrid.known``: a side passage seen past a
+    bend) is known only once seen from within ``close_range`` m. With every sample in, only the
+    frontiers that pay for their trip are visited in that round; with samples missing, those
+    first, then the rest, then the wall feet (the search).
+
     Stopping rule: with every sample in, exploring stops once the map has grown by less than
     ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
     when the unknown area behind it (``planning.unknown_behind``, within ``behind_radius`` m)
@@ -202,6 +209,7 @@ class ExplorerAutopilot(RoverAutopilot):
         self.loose_until = -1  # tick until which plans use the looser map rule
         self.loose_plans = 0  # times that fallback was taken
         self.frontiers_exhausted = False
+        self.close_looks_at: float | None = None  # s when the second round began (see the class)
         self.searching = False  # looking for missing samples along the wall feet
         self.searched = False  # a search was started at some point
         self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
@@ -267,6 +275,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "sim_time": round(self.sim_time, 2),
             "go_home_reason": self.go_home_reason,
             "searched": self.searched,
+            "close_looks_at": None if self.close_looks_at is None else round(self.close_looks_at, 2),
             "rocks_seen": len(self.grid.rocks.rocks),
             "rocks_abandoned": sum(r.state == "abandoned" for r in self.grid.rocks.rocks),
             "recoveries": self.recoveries,
@@ -623,13 +632,16 @@ class ExplorerAutopilot(RoverAutopilot):
                     self._abandon_rock("no path")
                 self.mode = "explore"
 
-        known = self.grid.known()
+        closer = self.close_looks_at is not None
+        known = self.grid.known(glimpse=closer)
         cells = frontier_cells(grid.free, known, grid.window) & ~self.exhausted
         fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
                                    min_size=self.min_frontier, unknown=~known,
                                    behind_radius=self.behind_radius, min_behind=self.stale_area,
                                    window=grid.window)
         if self._exploring_stale(tick, fronts):
+            if self._look_closer(tick, pose):
+                return
             self.frontiers_exhausted = True
             self._go_home(f"all samples collected, map unchanged for {self.stale_after:.0f} s")
             self._plan(tick, pose)
@@ -658,6 +670,13 @@ class ExplorerAutopilot(RoverAutopilot):
             self._plan(tick, pose)
             return
         self.unreachable_plans = 0
+        if closer:  # the second round: the frontiers that pay for their trip first (or only)
+            if self.rover.sample_count == 0:
+                fronts = [f for f in fronts if self.pays(f)]
+            else:
+                fronts.sort(key=lambda f: not self.pays(f))  # stable: by score within each
+        if not fronts and self._look_closer(tick, pose):
+            return
         if not fronts:
             # A rock seen is never given up while time remains: try it again (each approach
             # picks the side with the most room, see _rock_cell).
@@ -698,6 +717,17 @@ class ExplorerAutopilot(RoverAutopilot):
                                                chosen.goal[1] - self.goal[1]) > 3.0:
                 self.goal_since, self._goal_left = tick, math.inf
         self._set_path(chosen.goal, tick)
+
+    def _look_closer(self, tick: int, pose) -> bool:
+        """Start the second round of exploring (see the class) and plan it; False when it has
+        begun already."""
+        if self.close_looks_at is not None:
+            return False
+        self.close_looks_at = self.sim_time
+        log.info("%s: frontiers explored at %.1f s: looking closer at the sand glimpsed",
+                 self.name, self.sim_time)
+        self._plan(tick, pose)
+        return True
 
     def pays(self, front) -> bool:
         """Whether a frontier is worth its trip: the unknown area behind it (m^2) is at least

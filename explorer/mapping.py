@@ -291,14 +291,18 @@ class EvidenceGrid:
             self._obstacle = (self.obs >= self.min_pixels) & ~self.navigable
         return self._obstacle
 
-    def known(self, min_seen: float = 60.0, min_close: float = 50.0) -> np.ndarray:
+    def known(self, min_seen: float = 60.0, min_close: float = 50.0,
+              glimpse: bool = True) -> np.ndarray:
         """Cells with nothing more to learn: decided navigable (navigable pixels are right at
         any range), or covered with ``min_seen`` pixels from within ``near_range`` m. Far
         obstacle pixels are often floor hidden behind a bend or darkened by distance, so a cell
         with ``glimpse_pixels`` navigable votes or more (sand glimpsed, not enough to decide it)
         needs ``min_close`` pixels from within ``close_range`` m too: a side passage seen
         obliquely from the corridor is looked at from close, a plain wall (no sand votes) is
-        known from ``near_range``."""
+        known from ``near_range``. With ``glimpse`` False, glimpsed sand is known from
+        ``near_range`` like the rest."""
+        if not glimpse:
+            return self.navigable | (self.seen_near >= min_seen)
         glimpsed = (self.nav >= self.glimpse_pixels) & (self.seen_close < min_close)
         return self.navigable | ((self.seen_near >= min_seen) & ~glimpsed)
 
