@@ -501,6 +501,39 @@ def test_goes_home_when_no_frontier_is_left_and_completes_there():
     assert summary["completed"] and summary["returned_home"] and summary["distance_to_start"] < 3
 
 
+def test_a_second_round_looks_closer_at_glimpsed_sand_that_pays_for_its_trip():
+    """The first round takes every cell seen from 7 m for known; once its frontiers run out,
+    glimpsed sand (a side passage seen past a bend) is unknown again. With every sample in, a
+    glimpsed passage with 25 m^2 or more behind its mouth is visited; a glimpsed nook is not,
+    and the rover goes home. With a sample missing, the nook is visited too."""
+    def room(samples_left: int, rows: int) -> ExplorerAutopilot:
+        pilot = _pilot()
+        pilot.rover.sample_count = samples_left
+        g = pilot.grid
+        g.nav[5:16, 5:14] = 1000
+        g.seen_near[:, :] = 1000  # all seen from within 7 m: nothing unknown in round 1
+        g.nav[5:5 + rows, 14:18], g.obs[5:5 + rows, 14:18] = 40, 500  # sand glimpsed east
+        g._navigable = g._navigable_loose = g._obstacle = None
+        return pilot
+
+    def cells(pilot):
+        return planning.frontier_cells(pilot._grid_costs.free, pilot.grid.known(glimpse=False))
+
+    passage = room(0, rows=11)
+    assert not passage.grid.known()[8, 15] and passage.grid.known(glimpse=False)[8, 15]
+    passage._plan(5, (10.5, 10.5, 0.0))
+    assert not cells(passage).any()  # round 1: no frontier
+    assert passage.close_looks_at is not None and passage.mode == "explore"
+    assert passage.goal is not None and passage.goal[0] == 13  # beside the glimpsed passage
+    nook = room(0, rows=2)
+    nook._plan(5, (10.5, 10.5, 0.0))
+    assert nook.close_looks_at is not None and nook.mode == "home"
+    missing = room(1, rows=2)
+    missing._plan(5, (10.5, 10.5, 0.0))
+    assert missing.mode == "explore" and missing.goal is not None and missing.goal[0] == 13
+    assert 4 <= missing.goal[1] <= 7  # next to the nook (rows 5-6)
+
+
 def test_goes_home_when_exploring_no_longer_grows_the_map_and_every_sample_is_in():
     def room(samples_left: int, nook_rows: int = 2) -> ExplorerAutopilot:
         pilot = _pilot(stale_after=20.0, stale_gain=0.01, stale_area=25, fps=30.0)
