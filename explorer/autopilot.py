@@ -139,12 +139,13 @@ class ExplorerAutopilot(RoverAutopilot):
     ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up;
     ``loose_for`` s of planning on the world map's looser rule once no frontier is reachable.
 
-    Exploring goes in two rounds. The first takes every cell seen from within
-    ``EvidenceGrid.near_range`` m for known. When its frontiers run out, the second looks
-    closer: a cell with sand glimpsed (``EvidenceGrid.known``: a side passage seen past a
-    bend) is known only once seen from within ``close_range`` m. With every sample in, only the
-    frontiers that pay for their trip are visited in that round; with samples missing, those
-    first, then the rest, then the wall feet (the search).
+    Glimpsed sand: while samples are missing, a cell with sand glimpsed (``EvidenceGrid.known``:
+    a side passage seen past a bend) is known only once seen from within ``close_range`` m, so
+    side passages are looked into on the way (a sample may lie there), and the wall feet are
+    searched once no frontier is left. With every sample in, exploring goes in two rounds: the
+    first takes every cell seen from within ``near_range`` m for known; when its frontiers run
+    out, the second looks closer at glimpsed sand again, visiting only the frontiers that pay
+    for their trip.
 
     Stopping rule: with every sample in, exploring stops once the map has grown by less than
     ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
@@ -632,8 +633,8 @@ class ExplorerAutopilot(RoverAutopilot):
                     self._abandon_rock("no path")
                 self.mode = "explore"
 
-        closer = self.close_looks_at is not None
-        known = self.grid.known(glimpse=closer)
+        closer = self.close_looks_at is not None  # the second round, every sample in
+        known = self.grid.known(glimpse=closer or self.rover.sample_count > 0)
         cells = frontier_cells(grid.free, known, grid.window) & ~self.exhausted
         fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
                                    min_size=self.min_frontier, unknown=~known,
@@ -670,12 +671,9 @@ class ExplorerAutopilot(RoverAutopilot):
             self._plan(tick, pose)
             return
         self.unreachable_plans = 0
-        if closer:  # the second round: the frontiers that pay for their trip first (or only)
-            if self.rover.sample_count == 0:
-                fronts = [f for f in fronts if self.pays(f)]
-            else:
-                fronts.sort(key=lambda f: not self.pays(f))  # stable: by score within each
-        if not fronts and self._look_closer(tick, pose):
+        if closer:  # the second round: only the frontiers that pay for their trip
+            fronts = [f for f in fronts if self.pays(f)]
+        if not fronts and self.rover.sample_count == 0 and self._look_closer(tick, pose):
             return
         if not fronts:
             # A rock seen is never given up while time remains: try it again (each approach
@@ -719,8 +717,8 @@ class ExplorerAutopilot(RoverAutopilot):
         self._set_path(chosen.goal, tick)
 
     def _look_closer(self, tick: int, pose) -> bool:
-        """Start the second round of exploring (see the class) and plan it; False when it has
-        begun already."""
+        """Start the second round of exploring, every sample in (see the class), and plan it;
+        False when it has begun already."""
         if self.close_looks_at is not None:
             return False
         self.close_looks_at = self.sim_time

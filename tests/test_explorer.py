@@ -502,10 +502,11 @@ def test_goes_home_when_no_frontier_is_left_and_completes_there():
 
 
 def test_a_second_round_looks_closer_at_glimpsed_sand_that_pays_for_its_trip():
-    """The first round takes every cell seen from 7 m for known; once its frontiers run out,
-    glimpsed sand (a side passage seen past a bend) is unknown again. With every sample in, a
-    glimpsed passage with 25 m^2 or more behind its mouth is visited; a glimpsed nook is not,
-    and the rover goes home. With a sample missing, the nook is visited too."""
+    """With every sample in, the first round takes every cell seen from 7 m for known; once
+    its frontiers run out, glimpsed sand (a side passage seen past a bend) is unknown again: a
+    glimpsed passage with 25 m^2 or more behind its mouth is visited, a glimpsed nook is not
+    (the rover goes home). With a sample missing, glimpsed sand is unknown from the start and
+    the nook is visited (a sample may lie there)."""
     def room(samples_left: int, rows: int) -> ExplorerAutopilot:
         pilot = _pilot()
         pilot.rover.sample_count = samples_left
@@ -530,6 +531,7 @@ def test_a_second_round_looks_closer_at_glimpsed_sand_that_pays_for_its_trip():
     assert nook.close_looks_at is not None and nook.mode == "home"
     missing = room(1, rows=2)
     missing._plan(5, (10.5, 10.5, 0.0))
+    assert missing.close_looks_at is None  # no first round: the glimpse rule holds already
     assert missing.mode == "explore" and missing.goal is not None and missing.goal[0] == 13
     assert 4 <= missing.goal[1] <= 7  # next to the nook (rows 5-6)
 
