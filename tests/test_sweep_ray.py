@@ -16,6 +16,9 @@ from mission import sweep, task
 requires_ray = pytest.mark.skipif(
     importlib.util.find_spec("ray") is None,
     reason="Ray is not installed (optional: pip install -r requirements-ray.txt; .ci/run installs it)")
+# The suite runs on two pytest-xdist workers (pytest.ini); each test here starts a local Ray of its
+# own, so they all run on one worker, one after the other, rather than two Rays at once.
+pytestmark = pytest.mark.xdist_group("ray")
 
 
 def run_sweep(tmp_path, *args: str, name: str, returncode: int = 0) -> tuple[dict, str, str]:
