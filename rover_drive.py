@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
                              snapshots=args.snapshots, snapshot_every=args.snapshot_every,
                              autopilot=args.autopilot, ground_truth_path=args.ground_truth,
                              autopilot_options=autopilot_options(cls, args.frame_rate,
-                                                                 args.time_budget))
+                                                                 args.time_budget, args.home_by))
     except OSError as exc:  # the recording folder: found now, not mid-mission
         if args.image_folder is not None:
             log.error("cannot record into %s: %s", args.image_folder, exc)

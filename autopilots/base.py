@@ -5,7 +5,8 @@ connection), the missions and the sweeps (``mission``) use only this protocol (`
 
 * ``create(ground_truth, name="rover", **options)`` (class method): a new autopilot for one rover;
   ``ground_truth`` is the (200, 200, 3) uint8 map it is scored against (green = navigable), and
-  ``options`` are those named in the class's ``OPTIONS`` (``fps``, ``time_budget``).
+  ``options`` are those named in the class's ``OPTIONS`` (``fps``, ``time_budget``,
+  ``home_by``).
 * ``step(data, now=None) -> (event, payload)``: answer one ``telemetry`` event's data (a dict of
   strings, as the simulator sends it) with ``("data", {"throttle", "brake", "steering_angle",
   "inset_image1", "inset_image2"})`` (every value a string: ``data_payload``) or
@@ -78,8 +79,8 @@ class Autopilot:
     same members: the registry checks for ``create``, ``step`` and ``summary``."""
 
     #: Command-line options the autopilot takes as keyword arguments of ``create``: ``fps``
-    #: (simulated frames per second, to turn frames into seconds) and ``time_budget``
-    #: (simulated seconds). Missions pass only these.
+    #: (simulated frames per second, to turn frames into seconds), ``time_budget`` and
+    #: ``home_by`` (simulated seconds). Missions pass only these.
     OPTIONS: ClassVar[tuple[str, ...]] = ()
     name: str = "rover"
     frames: int = 0

@@ -78,11 +78,11 @@ def autopilot_class(spec: str = DEFAULT_AUTOPILOT) -> type:
     return cls
 
 
-def autopilot_options(cls: type, fps: float | None = None,
-                      time_budget: float | None = None) -> dict[str, float]:
+def autopilot_options(cls: type, fps: float | None = None, time_budget: float | None = None,
+                      home_by: float | None = None) -> dict[str, float]:
     """The keyword options for ``cls.create`` from the command line: those the class names in
-    its ``OPTIONS`` (``fps``, ``time_budget``). A ``time_budget`` the class does not take is
-    logged and left out."""
+    its ``OPTIONS`` (``fps``, ``time_budget``, ``home_by``). A ``time_budget`` or ``home_by``
+    the class does not take is logged and left out."""
     accepted = tuple(getattr(cls, "OPTIONS", ()))
     options: dict[str, float] = {}
     if fps is not None and "fps" in accepted:
@@ -92,12 +92,19 @@ def autopilot_options(cls: type, fps: float | None = None,
             options["time_budget"] = float(time_budget)
         else:
             log.warning("--time-budget ignored: autopilot %s takes no time budget", cls.__name__)
+    if home_by is not None:
+        if "home_by" in accepted:
+            options["home_by"] = float(home_by)
+        else:
+            log.warning("--home-by ignored: autopilot %s takes no deadline", cls.__name__)
     return options
 
 
 def create_autopilot(spec: str, ground_truth: Any, name: str = "rover", fps: float | None = None,
-                     time_budget: float | None = None, **extra: Any) -> Any:
+                     time_budget: float | None = None, home_by: float | None = None,
+                     **extra: Any) -> Any:
     """``autopilot_class(spec).create(ground_truth, name=name, **options)`` with the options
     it takes (``autopilot_options``) and any ``extra`` keyword options."""
     cls = autopilot_class(spec)
-    return cls.create(ground_truth, name=name, **autopilot_options(cls, fps, time_budget), **extra)
+    return cls.create(ground_truth, name=name, **autopilot_options(cls, fps, time_budget, home_by),
+                      **extra)

@@ -6,7 +6,7 @@ Modes (``rover.mode``)::
     explore --rock seen--> approach --near_sample--> pickup --picked--> explore
        |  ^                   | (unreachable / timeout: rock abandoned) |
        |  +-------------------+                                          |
-       +--no frontier left (and every sample in) or time budget--> home --within arrive m, stopped--> done
+       +--no frontier left (and every sample in), time budget or home due--> home --within arrive m, stopped--> done
 
 ``recover`` interrupts any driving mode for one escalation step (``explorer.recovery``).
 
@@ -133,7 +133,8 @@ class ExplorerAutopilot(RoverAutopilot):
 
     Options (simulated seconds, metres): ``fps`` frames per simulated second (the clock);
     ``chains`` telemetries per frame expected at first; ``time_budget`` s after which it goes
-    home whatever is left; ``replan_every`` ticks between replans; ``arrive`` m from the start
+    home whatever is left; ``home_by`` s by which it should be home (None, the default: no
+    deadline; see "Home by a deadline"); ``replan_every`` ticks between replans; ``arrive`` m from the start
     that counts as home; ``approach_timeout`` s before a rock is given up for now (a rock seen
     is tried again, from another side, while time remains: at most ``rock_attempts`` times);
     ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up;
@@ -151,9 +152,17 @@ class ExplorerAutopilot(RoverAutopilot):
     ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
     when the unknown area behind it (``planning.unknown_behind``, within ``behind_radius`` m)
     is at least ``stale_area`` m^2 plus ``area_per_metre`` per metre of path to it.
+
+    Home by a deadline (``home_by``, off by default): at every plan the trip home is estimated
+    from the path to the start (``_estimate_home``) as ``home_eta`` = its length /
+    ``home_speed`` + ``home_margin`` s. The rover goes home once ``sim_time + home_eta``
+    reaches ``home_by``; while approaching a rock, once the rock's trip (its path's length /
+    ``home_speed``) and a pickup (``pickup_seconds``) no longer fit in what is left before that
+    (so a rock is not begun that would not be in the bed in time). ``time_budget`` still
+    applies.
     """
 
-    OPTIONS = ("fps", "time_budget")  # from the command line (autopilots.registry)
+    OPTIONS = ("fps", "time_budget", "home_by")  # from the command line (autopilots.registry)
     # A repeated telemetry (same frame and pose) never touches the map: its scores are kept.
     repeat_keeps_scores: ClassVar[bool] = True
     # Its decisions never read rover.samples_located (the map's rocks are its own).
@@ -180,6 +189,10 @@ class ExplorerAutopilot(RoverAutopilot):
     rock_attempts: int = 6
     search_seen: float = 50.0
     rock_reach: float = 5.0
+    home_by: float | None = None
+    home_speed: float = 3.0
+    home_margin: float = 6.0
+    pickup_seconds: float = 10.0
     measure_work: bool = True
 
     def __post_init__(self) -> None:
@@ -215,6 +228,14 @@ class ExplorerAutopilot(RoverAutopilot):
         self.searched = False  # a search was started at some point
         self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
         self.go_home_reason: str | None = None
+        self.went_home_at: float | None = None  # s
+        self.home_eta: float | None = None  # s, the latest estimate (see the class)
+        self.home_eta_at_leaving: float | None = None
+        self.home_path_m: float | None = None  # m, behind home_eta
+        self._home_cell: tuple[int, int] | None = None  # (x, y) the path home ends at
+        self._home_bound = False  # home_path_m is the path's cost, not its length
+        self.home_path_m_at_leaving: float | None = None
+        self._rock_eta = 0.0  # s to the rock approached, from the latest plan
         self.completed_at: float | None = None
         self.stuck_ticks = 0
         self.recoveries = 0
@@ -275,6 +296,11 @@ class ExplorerAutopilot(RoverAutopilot):
             "distance_to_start": None if d is None else round(d, 2),
             "sim_time": round(self.sim_time, 2),
             "go_home_reason": self.go_home_reason,
+            "went_home_at": None if self.went_home_at is None else round(self.went_home_at, 2),
+            "home_eta_at_leaving": None if self.home_eta_at_leaving is None
+            else round(self.home_eta_at_leaving, 2),
+            "home_path_m_at_leaving": None if self.home_path_m_at_leaving is None
+            else round(self.home_path_m_at_leaving, 2),
             "searched": self.searched,
             "close_looks_at": None if self.close_looks_at is None else round(self.close_looks_at, 2),
             "rocks_seen": len(self.grid.rocks.rocks),
@@ -402,6 +428,8 @@ class ExplorerAutopilot(RoverAutopilot):
 
         if self.mode != "home" and self.sim_time >= self.time_budget:
             self._go_home("time budget")
+        elif self._home_due():
+            self._go_home(f"home due by {self.home_by:.0f} s (trip home ~{self.home_eta:.0f} s)")
 
         # Recovery manoeuvre in progress, or a new one if stuck.
         self.recovery.progress(pose)
@@ -448,6 +476,56 @@ class ExplorerAutopilot(RoverAutopilot):
         cmd = self.follower.command(pose, speed, self.path, clearance,
                                     stop_at_end=self.mode in ("home", "approach"))
         return cmd, False
+
+    def _home_due(self) -> bool:
+        """Whether the trip home (``home_eta``) no longer leaves time for what the rover is
+        doing: exploring, or a rock's trip and pickup while approaching (see the class)."""
+        if self.home_by is None or self.home_eta is None or \
+                self.mode not in ("explore", "approach"):
+            return False
+        if self._home_spare() <= 0.0 and self._home_bound:
+            # Due by the bound from an earlier plan (the rover was busy since: a recovery, the
+            # last metres to a rock): trace that plan's path home before deciding.
+            self._trace_home()
+        return self._home_spare() <= 0.0
+
+    def _home_spare(self) -> float:
+        """Seconds left once the trip home (and, approaching, the rock first) is counted."""
+        spare = self.home_by - self.sim_time - self.home_eta
+        if self.mode == "approach":
+            spare -= self._rock_eta + self.pickup_seconds
+        return spare
+
+    def _estimate_home(self, costs: np.ndarray, grid) -> None:
+        """``home_eta`` (s) for this plan's ``costs``: the path home's length / ``home_speed``
+        + ``home_margin``. The path goes to the start's cell, else to the cheapest reachable free
+        cell within 3 m of it; with neither, the straight line times 1.5 stands in for it. The
+        path is traced only when home may be due: its cost (weighted metres, never less than
+        its length) bounds the estimate from above (``_home_bound``), and while that bound
+        leaves time the bound is the estimate."""
+        sx, sy = self.start_pose[0], self.start_pose[1]
+        cell = (int(sx), int(sy))
+        cost = float(costs[cell[1], cell[0]])
+        if not math.isfinite(cost):
+            cell = self.planner.best_cell_near(sx, sy, 3.0, grid.free)
+            cost = self.planner.cost_to(cell) if cell is not None else math.inf
+        self._home_cell, self._home_bound = cell, False
+        if not math.isfinite(cost):
+            pos = self.rover.pos
+            self.home_path_m = 1.5 * math.hypot(float(pos[0]) - sx, float(pos[1]) - sy)
+            self.home_eta = self.home_path_m / self.home_speed + self.home_margin
+            return
+        self.home_path_m, self._home_bound = cost, True
+        self.home_eta = self.home_path_m / self.home_speed + self.home_margin
+        if self._home_spare() <= 0.0:
+            self._trace_home()
+
+    def _trace_home(self) -> None:
+        """``home_path_m`` and ``home_eta`` from the length of the last plan's path home."""
+        path = self.planner.path_to(self._home_cell)
+        if path is not None:
+            self.home_path_m, self._home_bound = length_from(path, 0), False
+            self.home_eta = self.home_path_m / self.home_speed + self.home_margin
 
     def _path_left(self, pose) -> float:
         """``planning.path_left(self.path, pose)`` (m), the length from the nearest point
@@ -518,6 +596,11 @@ class ExplorerAutopilot(RoverAutopilot):
         log.info("%s: going home at %.1f s (%s)", self.name, self.sim_time, reason)
         self.mode = "home"
         self.go_home_reason = reason
+        self.went_home_at = self.sim_time
+        if self._home_bound:  # the length, for the report (the bound was enough till now)
+            self._trace_home()
+        self.home_eta_at_leaving = self.home_eta
+        self.home_path_m_at_leaving = self.home_path_m
         self.target_rock = None
         self.path = None
         self.last_plan = -10 ** 9
@@ -587,6 +670,8 @@ class ExplorerAutopilot(RoverAutopilot):
             grid = cost_grid(navigable, blocked, force_free=(rx, ry))
             costs = self.planner.plan(grid, (rx, ry))
         self._grid_costs = grid
+        if self.start_pose is not None and self.home_by is not None:
+            self._estimate_home(costs, grid)
 
         if self.mode == "home":
             sx, sy = int(self.start_pose[0]), int(self.start_pose[1])
@@ -626,6 +711,7 @@ class ExplorerAutopilot(RoverAutopilot):
                 self._set_path(best_cell, tick)
                 if self.path is not None:
                     self.path = np.vstack([self.path, [[best.x, best.y]]])
+                    self._rock_eta = length_from(self.path, 0) / self.home_speed
                 return
             if self.mode == "approach":  # the rock became unreachable
                 if self.target_rock is not None and \

@@ -112,6 +112,9 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
         "work_cpu_ms_p99": summary.get("work_cpu_ms_p99"),
         "mode": summary.get("mode"),
         "go_home_reason": summary.get("go_home_reason"),
+        "went_home_at": summary.get("went_home_at"),
+        "home_eta_at_leaving": summary.get("home_eta_at_leaving"),
+        "home_path_m_at_leaving": summary.get("home_path_m_at_leaving"),
         "recoveries": summary.get("recoveries"),
     }
 
@@ -120,18 +123,20 @@ def mission(autopilot: str = "explorer", seed: int = 0, duration: float = 900.0,
             world: Path | None = None, spawn_points: Path | None = None,
             generate: int | None = None, chains: int = CHAINS, fps: float = 30.0,
             n_samples: int | None = None, time_budget: float | None = None,
+            home_by: float | None = None,
             start: tuple[float, float] | None = None, wire_like: bool = False,
             insets: bool = False) -> dict:
     """Build the world (``roversim.simulator.build_world``) and the autopilot (a name or
-    ``module:Class``, with the options it takes: ``fps``, ``time_budget``), run one mission in
-    process, return its report (``run_inprocess``'s keys plus ``seed``, ``world``,
+    ``module:Class``, with the options it takes: ``fps``, ``time_budget``, ``home_by``), run
+    one mission in process, return its report (``run_inprocess``'s keys plus ``seed``, ``world``,
     ``autopilot``). The answers' insets are drawn only with ``insets`` (nobody sees them here:
     ``autopilots.skip_insets``)."""
     w = build_world(world, spawn_points, seed, generate, start)
     kwargs = {} if n_samples is None else {"n_samples": n_samples}
     sim = RoverSim(w, fps=fps, **kwargs)
     sim.reset(seed=seed)
-    pilot = create_autopilot(autopilot, ground_truth_of(w), fps=fps, time_budget=time_budget)
+    pilot = create_autopilot(autopilot, ground_truth_of(w), fps=fps, time_budget=time_budget,
+                             home_by=home_by)
     if not insets:
         skip_insets(pilot)
     report = run_inprocess(pilot, sim, duration, chains=chains, fps=fps, wire_like=wire_like)

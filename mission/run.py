@@ -241,7 +241,8 @@ def run_mission_inprocess(args: argparse.Namespace) -> dict:
     sim.reset(seed=args.seed, yaw=args.yaw)
     start = (sim.dynamics.x, sim.dynamics.y)
     autopilot = create_autopilot(args.autopilot, world_ground_truth(args.world, args.generate, world),
-                                 fps=args.fps, time_budget=args.time_budget)
+                                 fps=args.fps, time_budget=args.time_budget,
+                                 home_by=args.home_by)
     if not (args.video or args.record or args.draw_insets):
         skip_insets(autopilot)  # no Unity, no live view: nobody sees the insets
     video = VideoHook(args.video, args.fps) if args.video else None
@@ -330,7 +331,8 @@ def run_mission(args: argparse.Namespace) -> dict:
     server = RoverServer(truth, snapshots=output, snapshot_every=args.snapshot_every,
                          autopilot=args.autopilot, check_ground_truth=False,
                          autopilot_options=autopilot_options(autopilot_class(args.autopilot),
-                                                             args.fps, args.time_budget))
+                                                             args.fps, args.time_budget,
+                                                             args.home_by))
     video = VideoHook(args.video, args.fps) if args.video else None
     if video is not None:
         server.on_step = video
@@ -508,6 +510,9 @@ def mission_report(args: argparse.Namespace, autopilot: Any, sim_report: dict, p
         "work_cpu_ms_median": summary.get("work_cpu_ms_median"),
         "work_cpu_ms_p99": summary.get("work_cpu_ms_p99"),
         "go_home_reason": summary.get("go_home_reason"),
+        "went_home_at": summary.get("went_home_at"),
+        "home_eta_at_leaving": summary.get("home_eta_at_leaving"),
+        "home_path_m_at_leaving": summary.get("home_path_m_at_leaving"),
         "recoveries": summary.get("recoveries"),
         "snapshot": str(snapshot),
         "video": str(args.video) if args.video else None,

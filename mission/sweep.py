@@ -163,6 +163,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-budget", type=float, default=None, metavar="S",
                    help="for autopilots that take one (the explorer): simulated seconds after "
                         "which it heads home")
+    p.add_argument("--home-by", type=float, default=None, metavar="S",
+                   help="for autopilots that take one (the explorer): simulated seconds by "
+                        "which it should be home (it leaves when its estimate of the trip home "
+                        "says so; default: no deadline)")
     p.add_argument("--transport", choices=[*TRANSPORTS, "both"], default=None,
                    help="in-process (the default in lock-step): no sockets, the figures of the "
                         "wire mission, faster; wire (the default and the only one with --pace "
@@ -266,6 +270,8 @@ def plan_runs(args: argparse.Namespace, worlds: list[WorldSpec]) -> list[Run]:
                         "--fps", repr(args.fps), *world.argv]
                 if args.time_budget is not None:
                     argv += ["--time-budget", repr(args.time_budget)]
+                if args.home_by is not None:
+                    argv += ["--home-by", repr(args.home_by)]
                 argv += pace_argv(args)
                 if transport == "in-process":
                     argv.append("--in-process")

@@ -49,6 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                         help="explorer: simulated seconds after which it stops exploring and "
                              "drives home (default: 750); it counts frames, never the wall clock")
+    parser.add_argument("--home-by", type=float, default=None, metavar="SECONDS",
+                        help="explorer: simulated seconds by which it should be home: it stops "
+                             "exploring (or does not begin a rock) once its estimate of the "
+                             "trip home says so (default: no deadline, only --time-budget)")
     parser.add_argument("--frame-rate", type=float, default=30.0, metavar="FPS",
                         help="explorer, with Unity: the simulator's frames per second, which "
                              "turns its frame count into simulated seconds (default: "

@@ -669,6 +669,80 @@ def test_goes_home_at_the_time_budget():
     assert pilot.mode == "home" and pilot.go_home_reason == "time budget"
 
 
+def _corridor_pilot(**options) -> ExplorerAutopilot:
+    """A pilot 35 m east of its start in a known corridor (y 9-13, x 5-60) whose east end has
+    not been seen from near: a frontier is left."""
+    pilot = _pilot(**options)
+    pilot.rover.sample_count = 1
+    pilot.grid.nav[9:14, 5:60] = 1000
+    pilot.grid.seen_near[:, :] = 1000
+    pilot.grid.seen_near[9:14, 52:60] = 0
+    pilot.grid._navigable = pilot.grid._obstacle = None
+    pilot.rover.pos = (45.5, 11.5)
+    return pilot
+
+
+def test_goes_home_when_the_trip_home_would_end_after_the_deadline():
+    """Home by a deadline: the trip home is estimated at every plan from the path to the
+    start, and the rover leaves once it would no longer be home by ``home_by``."""
+    pilot = _corridor_pilot(home_by=100.0, fps=30.0)
+    pose = (45.5, 11.5, 0.0)
+    pilot._plan(5, pose)
+    assert pilot.mode == "explore" and pilot.path is not None
+    # far from the budget the path's cost (weighted metres) bounds the trip: no path traced
+    cost = pilot.planner.cost_to((10, 10))
+    assert pilot.home_path_m == cost >= 35.0
+    assert pilot.home_eta == pytest.approx(cost / pilot.home_speed + pilot.home_margin)
+    pilot.clock.tick = 85 * 30  # near it, the path home is traced: 35 m of corridor
+    pilot._plan(pilot.clock.tick, pose)
+    assert 34.5 <= pilot.home_path_m <= 36.5 and pilot.home_path_m <= cost
+    assert pilot.home_eta == pytest.approx(pilot.home_path_m / pilot.home_speed + pilot.home_margin)
+    leave = pilot.home_by - pilot.home_eta  # s
+    pilot.clock.tick = int((leave - 1.0) * 30)
+    pilot._decide(pilot.clock.tick, pose)
+    assert pilot.mode == "explore"
+    pilot.clock.tick = int((leave + 0.1) * 30) + 1
+    pilot._decide(pilot.clock.tick, pose)
+    assert pilot.mode == "home" and pilot.go_home_reason.startswith("home due")
+    assert pilot.went_home_at == pytest.approx(pilot.sim_time)
+    summary = pilot.summary()
+    assert summary["went_home_at"] < pilot.home_by
+    assert summary["home_eta_at_leaving"] == pytest.approx(pilot.home_eta, abs=0.01)
+
+
+def test_a_rock_is_approached_only_while_its_trip_and_pickup_fit_before_home():
+    pilot = _corridor_pilot(home_by=100.0, fps=30.0)
+    rock = pilot.grid.rocks.add(49.5, 11.5, 0, distance=2.0)  # 4 m ahead
+    rock.sightings = 3
+    pose = (45.5, 11.5, 0.0)
+    pilot._plan(5, pose)
+    assert pilot.mode == "approach" and pilot.target_rock is rock
+    assert 0.0 < pilot._rock_eta < 5.0
+    need = pilot.home_eta + pilot._rock_eta + pilot.pickup_seconds
+    pilot.clock.tick = int((pilot.home_by - need - 1.0) * 30)  # it still fits
+    pilot.approach_since = pilot.clock.tick  # (not the approach's timeout)
+    pilot._decide(pilot.clock.tick, pose)
+    assert pilot.mode == "approach" and pilot.target_rock is rock
+    pilot.clock.tick = int((pilot.home_by - need + 1.0) * 30)  # it no longer does
+    pilot.approach_since = pilot.clock.tick
+    pilot._decide(pilot.clock.tick, pose)
+    assert pilot.mode == "home" and pilot.target_rock is None
+    assert pilot.went_home_at < pilot.home_by - pilot.home_eta  # earlier than exploring
+
+
+def test_without_a_deadline_the_trip_home_is_not_estimated():
+    """``home_by`` is off by default: the explorer explores until ``time_budget``."""
+    pilot = _corridor_pilot(time_budget=100.0, fps=30.0)
+    pose = (45.5, 11.5, 0.0)
+    pilot._plan(5, pose)
+    pilot.clock.tick = 99 * 30
+    pilot._decide(pilot.clock.tick, pose)
+    assert pilot.mode == "explore" and pilot.home_eta is None
+    pilot.clock.tick = 100 * 30 + 1
+    pilot._decide(pilot.clock.tick, pose)
+    assert pilot.mode == "home" and pilot.go_home_reason == "time budget"
+
+
 def test_frontier_left_means_exploring_not_home():
     pilot = _pilot()
     pilot.rover.sample_count = 0

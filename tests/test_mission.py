@@ -150,7 +150,19 @@ def test_explorer_mission_ends_when_the_explorer_completes(tmp_path):
     report, stderr = run_mission(tmp_path, "--autopilot", "explorer", "--time-budget", "20",
                                  "--duration", "120", "--seed", "2")
     assert report["mission_completed"] and report["completed"] and report["returned_home"]
+    assert report["go_home_reason"] == "time budget" and report["went_home_at"] >= 20
     assert 20 <= report["completed_at"] < 120
+
+
+def test_explorer_with_a_deadline_is_home_by_it(tmp_path):
+    """``--home-by 20``: the explorer leaves when its estimate of the trip home says so and is
+    home by 20 s (the same mission as above)."""
+    report, stderr = run_mission(tmp_path, "--autopilot", "explorer", "--home-by", "20",
+                                 "--duration", "120", "--seed", "2")
+    assert report["mission_completed"] and report["completed"] and report["returned_home"]
+    assert report["go_home_reason"].startswith("home due by 20 s")
+    assert report["went_home_at"] + report["home_eta_at_leaving"] == pytest.approx(20, abs=0.5)
+    assert report["went_home_at"] < report["completed_at"] <= 20
     assert report["sim_time"] == pytest.approx(report["completed_at"], abs=0.5)
     assert report["distance_from_start"] <= 3.0
     assert "mission completed at" in stderr and report["warnings"] == []
