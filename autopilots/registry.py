@@ -87,16 +87,15 @@ def autopilot_options(cls: type, fps: float | None = None, time_budget: float | 
     options: dict[str, float] = {}
     if fps is not None and "fps" in accepted:
         options["fps"] = float(fps)
-    if time_budget is not None:
-        if "time_budget" in accepted:
-            options["time_budget"] = float(time_budget)
+    for key, value, what in (("time_budget", time_budget, "time budget"),
+                             ("home_by", home_by, "deadline")):
+        if value is None:
+            continue
+        if key in accepted:
+            options[key] = float(value)
         else:
-            log.warning("--time-budget ignored: autopilot %s takes no time budget", cls.__name__)
-    if home_by is not None:
-        if "home_by" in accepted:
-            options["home_by"] = float(home_by)
-        else:
-            log.warning("--home-by ignored: autopilot %s takes no deadline", cls.__name__)
+            log.warning("--%s ignored: autopilot %s takes no %s", key.replace("_", "-"),
+                        cls.__name__, what)
     return options
 
 

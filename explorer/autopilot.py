@@ -134,8 +134,8 @@ class ExplorerAutopilot(RoverAutopilot):
     Options (simulated seconds, metres): ``fps`` frames per simulated second (the clock);
     ``chains`` telemetries per frame expected at first; ``time_budget`` s after which it goes
     home whatever is left; ``home_by`` s by which it should be home (None, the default: no
-    deadline; see "Home by a deadline"); ``replan_every`` ticks between replans; ``arrive`` m from the start
-    that counts as home; ``approach_timeout`` s before a rock is given up for now (a rock seen
+    deadline; see "Home by a deadline"); ``replan_every`` ticks between replans; ``arrive`` m
+    from the start that counts as home; ``approach_timeout`` s before a rock is given up for now (a rock seen
     is tried again, from another side, while time remains: at most ``rock_attempts`` times);
     ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up;
     ``loose_for`` s of planning on the world map's looser rule once no frontier is reachable.
@@ -229,9 +229,7 @@ class ExplorerAutopilot(RoverAutopilot):
         self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
         self.go_home_reason: str | None = None
         self.went_home_at: float | None = None  # s
-        self.home_eta: float | None = None  # s, the latest estimate (see the class)
-        self.home_eta_at_leaving: float | None = None
-        self.home_path_m: float | None = None  # m, behind home_eta
+        self.home_path_m: float | None = None  # m, behind home_eta (the latest estimate)
         self._home_cell: tuple[int, int] | None = None  # (x, y) the path home ends at
         self._home_bound = False  # home_path_m is the path's cost, not its length
         self.home_path_m_at_leaving: float | None = None
@@ -262,6 +260,16 @@ class ExplorerAutopilot(RoverAutopilot):
         every sample was collected and the frontiers ran out, or after the time budget."""
         return self.completed_at is not None
 
+    @property
+    def home_eta(self) -> float | None:
+        """The latest estimate of the trip home, s (see "Home by a deadline"), or None."""
+        return self.trip_seconds(self.home_path_m)
+
+    def trip_seconds(self, path_m: float | None) -> float | None:
+        """The trip home's estimate (s) for a path of ``path_m`` m: ``path_m / home_speed +
+        home_margin`` (None for None)."""
+        return None if path_m is None else path_m / self.home_speed + self.home_margin
+
     def distance_to_start(self) -> float | None:
         if self.start_pose is None or self.rover.pos is None:
             return None
@@ -288,6 +296,7 @@ class ExplorerAutopilot(RoverAutopilot):
         d = self.distance_to_start()
         work = np.asarray(self.work_ms) if self.work_ms else np.zeros(1)
         cpu = np.asarray(self.work_cpu_ms) if self.work_cpu_ms else np.zeros(1)
+        eta_at_leaving = self.trip_seconds(self.home_path_m_at_leaving)
         out.update({
             "autopilot": "explorer",
             "completed": self.completed,
@@ -297,8 +306,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "sim_time": round(self.sim_time, 2),
             "go_home_reason": self.go_home_reason,
             "went_home_at": None if self.went_home_at is None else round(self.went_home_at, 2),
-            "home_eta_at_leaving": None if self.home_eta_at_leaving is None
-            else round(self.home_eta_at_leaving, 2),
+            "home_eta_at_leaving": None if eta_at_leaving is None else round(eta_at_leaving, 2),
             "home_path_m_at_leaving": None if self.home_path_m_at_leaving is None
             else round(self.home_path_m_at_leaving, 2),
             "searched": self.searched,
@@ -513,19 +521,16 @@ class ExplorerAutopilot(RoverAutopilot):
         if not math.isfinite(cost):
             pos = self.rover.pos
             self.home_path_m = 1.5 * math.hypot(float(pos[0]) - sx, float(pos[1]) - sy)
-            self.home_eta = self.home_path_m / self.home_speed + self.home_margin
             return
         self.home_path_m, self._home_bound = cost, True
-        self.home_eta = self.home_path_m / self.home_speed + self.home_margin
         if self._home_spare() <= 0.0:
             self._trace_home()
 
     def _trace_home(self) -> None:
-        """``home_path_m`` and ``home_eta`` from the length of the last plan's path home."""
+        """``home_path_m`` (so ``home_eta``) from the length of the last plan's path home."""
         path = self.planner.path_to(self._home_cell)
         if path is not None:
             self.home_path_m, self._home_bound = length_from(path, 0), False
-            self.home_eta = self.home_path_m / self.home_speed + self.home_margin
 
     def _path_left(self, pose) -> float:
         """``planning.path_left(self.path, pose)`` (m), the length from the nearest point
@@ -599,7 +604,6 @@ class ExplorerAutopilot(RoverAutopilot):
         self.went_home_at = self.sim_time
         if self._home_bound:  # the length, for the report (the bound was enough till now)
             self._trace_home()
-        self.home_eta_at_leaving = self.home_eta
         self.home_path_m_at_leaving = self.home_path_m
         self.target_rock = None
         self.path = None
