@@ -179,7 +179,7 @@ class ExplorerAutopilot(RoverAutopilot):
     final_approach: float = 2.2
     unreachable_patience: int = 8
     loose_for: float = 30.0
-    turn_weight: float = 10.0
+    turn_weight: float = 30.0  # score per 180 deg of bearing to a frontier (10 before issue #16's tuning)
     min_frontier: int = 3
     stale_after: float = 60.0
     stale_gain: float = 0.01

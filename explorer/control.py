@@ -85,11 +85,13 @@ class PurePursuit:
     min_lookahead: float = 1.6
     lookahead_gain: float = 0.6
     max_lookahead: float = 4.0
+    # the speed profile's limits (issue #16's tuning, README "Exploring faster": 3.0, 2.0 and
+    # 2.0 here against 2.5, 1.2 and 1.2 before cut a mission on generated worlds by ~5 %)
     max_speed: float = 4.0
-    max_lateral_accel: float = 2.5
-    decel: float = 1.2  # m/s^2 planned for braking ahead of stops and turns (brake 1 gives 3.6)
+    max_lateral_accel: float = 3.0
+    decel: float = 2.0  # m/s^2 planned for braking ahead of stops and turns (brake 1 gives 3.6)
     wall_speed: float = 1.8  # m/s at 1 m of clearance ...
-    wall_speed_gain: float = 1.2  # ... plus this per metre of clearance beyond 1 m
+    wall_speed_gain: float = 2.0  # ... plus this per metre of clearance beyond 1 m
     turn_in_place_angle: float = 55.0  # deg
     turn_done_angle: float = 20.0  # deg: resume driving once the point is this close to the nose
     throttle_max: float = 1.0

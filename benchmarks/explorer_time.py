@@ -1,0 +1,204 @@
+"""Where an explorer mission's simulated time goes, and what changing its parameters does to it.
+
+Run on purpose (not a test)::
+
+    python benchmarks/explorer_time.py --generate 11 --seeds 0-3
+    python benchmarks/explorer_time.py --generate 11 777 4242 --seeds 0-3 --jobs 2 \\
+        --set turn_weight=10 --set follower.decel=1.2     # the values before issue #16's tuning
+    python benchmarks/explorer_time.py --worlds udacity --seeds 0
+
+Each run is the in-process mission of ``python -m mission.sweep`` (``mission.inprocess``: the
+same world, seed, 3 chains and lock-step clock, so the figures do not depend on the machine).
+Once per simulated frame the rover's state is put in one bucket of each of two splits (the
+frame's 1/fps s):
+
+* by the explorer's mode: ``explore``, ``approach`` (driving to a rock), ``pickup`` (stopping
+  by a sample and the arm's 10 s), ``home``, ``done``;
+* by motion, pickups apart: ``turn in place`` (the command of the frame before: throttle 0
+  with full steer, or the brake before it), then the rover's speed: ``< 0.3``, ``0.3-1.5``,
+  ``1.5-2.5``, ``2.5-3.5``, ``>= 3.5`` m/s.
+
+``--set NAME=VALUE`` sets an explorer option before the mission (``ExplorerAutopilot``'s
+fields, e.g. ``turn_weight``) or, as ``follower.NAME``, one of the path follower's
+(``explorer.control.PurePursuit``: ``decel``, ``wall_speed_gain``, ...); VALUE is read as a
+Python literal. Prints a line per run and the means per world; ``--out`` writes every run's
+report and splits as JSON.
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import collections
+import json
+import logging
+import statistics
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+UDACITY = REPO.parent / "shared" / "udacity"
+SPEED_BANDS = ((0.3, "< 0.3"), (1.5, "0.3-1.5"), (2.5, "1.5-2.5"), (3.5, "2.5-3.5"),
+               (float("inf"), ">= 3.5"))
+MODES = ("explore", "approach", "pickup", "home", "done")
+MOTIONS = ("turn in place",) + tuple(label for _, label in SPEED_BANDS)
+
+
+def parse_setting(text: str) -> tuple[str, Any]:
+    """``"follower.decel=2.0"`` -> ``("follower.decel", 2.0)``; the value as a Python literal
+    (a bare word stays a string)."""
+    name, eq, value = text.partition("=")
+    if not eq or not name.strip():
+        raise argparse.ArgumentTypeError(f"--set wants NAME=VALUE, got {text!r}")
+    try:
+        parsed = ast.literal_eval(value.strip())
+    except (ValueError, SyntaxError):
+        parsed = value.strip()
+    return name.strip(), parsed
+
+
+def check_settings(settings: dict[str, Any]) -> None:
+    """ValueError for a name that is no option of the explorer (``ExplorerAutopilot``'s
+    fields) or, as ``follower.NAME``, of its path follower (``PurePursuit``'s)."""
+    import dataclasses
+
+    from explorer.autopilot import ExplorerAutopilot
+    from explorer.control import PurePursuit
+
+    for name in settings:
+        cls, attr = (PurePursuit, name[len("follower."):]) if name.startswith("follower.") \
+            else (ExplorerAutopilot, name)
+        if attr not in {f.name for f in dataclasses.fields(cls) if not f.name.startswith("_")}:
+            raise ValueError(f"--set {name}: {cls.__name__} has no option {attr!r}")
+
+
+def apply_settings(pilot: Any, settings: dict[str, Any]) -> None:
+    """Set each option on the explorer ``pilot`` (``follower.NAME`` on its path follower);
+    an unknown name is an error, not a silent no-op."""
+    for name, value in settings.items():
+        target, attr = (pilot.follower, name[len("follower."):]) if name.startswith("follower.") \
+            else (pilot, name)
+        if not hasattr(target, attr):
+            raise ValueError(f"--set {name}: {type(target).__name__} has no option {attr!r}")
+        setattr(target, attr, value)
+
+
+def motion_of(pilot: Any, speed: float) -> str:
+    """The motion bucket of one frame: turning in place (as the last command says), else the
+    speed band of ``speed`` (m/s)."""
+    if pilot.cmd.turning_in_place:
+        return "turn in place"
+    for limit, label in SPEED_BANDS:
+        if abs(speed) < limit:
+            return label
+    return SPEED_BANDS[-1][1]
+
+
+def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]) -> dict:
+    """One explorer mission on ``world`` (``"default"``, ``"udacity"`` or ``"generate:N"``)
+    with ``settings`` applied; its report plus ``modes`` and ``motions`` (s per bucket) and
+    ``all_in_at`` (s when the last sample was in the bed, None if never)."""
+    logging.disable(logging.CRITICAL)
+    from autopilots import skip_insets
+    from autopilots.registry import create_autopilot
+    from mission.inprocess import run_inprocess
+    from roversim.simulator import RoverSim, build_world, ground_truth_of
+
+    if world == "udacity":
+        w = build_world(UDACITY / "calibration_images" / "map_bw.png",
+                        UDACITY / "spawn_points.json", seed)
+    elif world.startswith("generate:"):
+        w = build_world(seed=seed, generate=int(world.split(":", 1)[1]))
+    else:
+        w = build_world(seed=seed)
+    sim = RoverSim(w)
+    sim.reset(seed=seed)
+    pilot = create_autopilot("explorer", ground_truth_of(w), fps=sim.fps)
+    skip_insets(pilot)
+    apply_settings(pilot, settings)
+    frame = 1.0 / sim.fps
+    modes: collections.Counter = collections.Counter()
+    motions: collections.Counter = collections.Counter()
+    all_in: list[float] = []
+
+    def on_frame(_telemetry) -> None:
+        if sim.frame == 0:
+            return
+        modes[pilot.mode] += frame
+        if pilot.mode not in ("pickup", "done"):
+            motions[motion_of(pilot, sim.dynamics.v)] += frame
+        if not all_in and sim.initial_sample_count and \
+                sim.samples_collected >= sim.initial_sample_count:
+            all_in.append(sim.time)
+
+    report = run_inprocess(pilot, sim, duration, fps=sim.fps, on_frame=on_frame)
+    sim.close()
+    report.update(world=world, seed=seed, settings=settings,
+                  modes={k: round(modes[k], 1) for k in MODES if modes[k]},
+                  motions={k: round(motions[k], 1) for k in MOTIONS if motions[k]},
+                  all_in_at=round(all_in[0], 2) if all_in else None)
+    return report
+
+
+def parse_seeds(text: str) -> list[int]:
+    from mission.sweep import parse_seeds as sweep_seeds
+
+    return sweep_seeds([text])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--worlds", nargs="+", default=[], choices=("default", "udacity"),
+                   help="named worlds: the project's default world, Udacity's map (read from "
+                        f"{UDACITY})")
+    p.add_argument("--generate", nargs="+", type=int, default=[], metavar="N",
+                   help="generated worlds World.generate(N)")
+    p.add_argument("--seeds", default="0", help="mission seeds: '0-9', '0,2,5' (default: 0)")
+    p.add_argument("--duration", type=float, default=900.0,
+                   help="simulated seconds per mission at most (default: 900)")
+    p.add_argument("--set", dest="settings", action="append", type=parse_setting, default=[],
+                   metavar="NAME=VALUE",
+                   help="an explorer option (e.g. turn_weight=30) or follower.NAME for the path "
+                        "follower's (e.g. follower.decel=2.0); repeatable")
+    p.add_argument("--jobs", type=int, default=1, help="missions at once (default: 1)")
+    p.add_argument("--out", type=Path, help="write every run's report and splits here (JSON)")
+    p.add_argument("-v", "--verbose", action="store_true", help="log the missions' progress")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
+    worlds = list(args.worlds) + [f"generate:{n}" for n in args.generate]
+    if not worlds:
+        worlds = ["default"]
+    if "udacity" in worlds and not (UDACITY / "calibration_images" / "map_bw.png").exists():
+        p.error(f"--worlds udacity needs Udacity's data in {UDACITY}")
+    settings = dict(args.settings)
+    try:
+        check_settings(settings)
+    except ValueError as exc:
+        p.error(str(exc))
+    jobs = [(w, s, args.duration, settings) for w in worlds for s in parse_seeds(args.seeds)]
+    with ProcessPoolExecutor(max(1, args.jobs)) as pool:
+        runs = list(pool.map(one_mission, *zip(*jobs)))
+    for r in runs:
+        print(f"{r['world']:14s} seed {r['seed']:2d}: done at {r['completed_at'] or r['sim_time']:6.1f} s, "
+              f"mapped {r['mapped_percent']:.1f} %, {r['rocks_collected']}/{r['samples']} "
+              f"(all in at {r['all_in_at']} s), home {r['returned_home']}; modes {r['modes']}; "
+              f"motion {r['motions']}")
+    for w in worlds:
+        rs = [r for r in runs if r["world"] == w]
+        done = [r["completed_at"] or r["sim_time"] for r in rs]
+        mean = {k: round(statistics.mean(r["motions"].get(k, 0.0) for r in rs), 1) for k in MOTIONS}
+        print(f"{w}: {len(rs)} run(s), done at mean {statistics.mean(done):.1f} / worst "
+              f"{max(done):.1f} s, mapped mean {statistics.mean(r['mapped_percent'] for r in rs):.2f} %, "
+              f"all in {sum(r['rocks_collected'] == r['samples'] for r in rs)}/{len(rs)}; "
+              f"mean s by motion {mean}")
+    if args.out:
+        args.out.write_text(json.dumps(runs, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""``benchmarks/explorer_time.py`` (run on purpose, not here): its splits of a short mission add
+up to the mission's time, and ``--set`` reaches the explorer and its path follower."""
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from benchmarks import explorer_time
+
+
+def test_parse_setting_reads_literals_and_rejects_a_bare_name() -> None:
+    assert explorer_time.parse_setting("follower.decel=2.5") == ("follower.decel", 2.5)
+    assert explorer_time.parse_setting("home_by = None") == ("home_by", None)
+    assert explorer_time.parse_setting("name=rover") == ("name", "rover")
+    with pytest.raises(argparse.ArgumentTypeError):
+        explorer_time.parse_setting("turn_weight")
+
+
+def test_an_unknown_option_is_an_error() -> None:
+    explorer_time.check_settings({"turn_weight": 1.0, "follower.decel": 1.0})
+    with pytest.raises(ValueError, match="turn_wieght"):
+        explorer_time.check_settings({"turn_wieght": 1.0})
+    with pytest.raises(ValueError, match="PurePursuit"):
+        explorer_time.check_settings({"follower.nope": 1.0})
+    with pytest.raises(SystemExit):
+        explorer_time.main(["--set", "follower.nope=1", "--duration", "1"])
+
+
+def test_the_splits_add_up_and_a_setting_changes_the_drive() -> None:
+    capped = explorer_time.one_mission("default", 0, 20.0, {"follower.max_speed": 1.0})
+    frame = 1 / 30
+    assert sum(capped["modes"].values()) == pytest.approx(capped["sim_time"] - frame, abs=0.2)
+    moving = capped["sim_time"] - frame - capped["modes"].get("pickup", 0.0)
+    assert sum(capped["motions"].values()) == pytest.approx(moving, abs=0.2)
+    # capped at 1 m/s: never in the faster bands; uncapped it gets there within 20 s
+    assert not {"1.5-2.5", "2.5-3.5", ">= 3.5"} & set(capped["motions"])
+    free = explorer_time.one_mission("default", 0, 20.0, {})
+    assert {"1.5-2.5", "2.5-3.5", ">= 3.5"} & set(free["motions"])
+    assert free["distance_driven"] > capped["distance_driven"]
