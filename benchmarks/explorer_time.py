@@ -101,7 +101,6 @@ def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]
     """One explorer mission on ``world`` (``"default"``, ``"udacity"`` or ``"generate:N"``)
     with ``settings`` applied; its report plus ``modes`` and ``motions`` (s per bucket) and
     ``all_in_at`` (s when the last sample was in the bed, None if never)."""
-    logging.disable(logging.CRITICAL)
     from autopilots import skip_insets
     from autopilots.registry import create_autopilot
     from mission.inprocess import run_inprocess
@@ -143,6 +142,13 @@ def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]
     return report
 
 
+def quiet_worker(verbose: bool) -> None:
+    """A worker process's initializer: its missions' log lines only with ``--verbose``."""
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING)
+    if not verbose:
+        logging.disable(logging.WARNING)
+
+
 def parse_seeds(text: str) -> list[int]:
     from mission.sweep import parse_seeds as sweep_seeds
 
@@ -180,7 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         p.error(str(exc))
     jobs = [(w, s, args.duration, settings) for w in worlds for s in parse_seeds(args.seeds)]
-    with ProcessPoolExecutor(max(1, args.jobs)) as pool:
+    with ProcessPoolExecutor(max(1, args.jobs), initializer=quiet_worker,
+                             initargs=(args.verbose,)) as pool:
         runs = list(pool.map(one_mission, *zip(*jobs)))
     for r in runs:
         print(f"{r['world']:14s} seed {r['seed']:2d}: done at {r['completed_at'] or r['sim_time']:6.1f} s, "

@@ -3,6 +3,7 @@ up to the mission's time, and ``--set`` reaches the explorer and its path follow
 from __future__ import annotations
 
 import argparse
+import logging
 
 import pytest
 
@@ -29,6 +30,7 @@ def test_an_unknown_option_is_an_error() -> None:
 
 def test_the_splits_add_up_and_a_setting_changes_the_drive() -> None:
     capped = explorer_time.one_mission("default", 0, 20.0, {"follower.max_speed": 1.0})
+    assert logging.root.manager.disable == logging.NOTSET  # the caller's logging is left alone
     frame = 1 / 30
     assert sum(capped["modes"].values()) == pytest.approx(capped["sim_time"] - frame, abs=0.2)
     moving = capped["sim_time"] - frame - capped["modes"].get("pickup", 0.0)
