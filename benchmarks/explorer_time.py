@@ -40,7 +40,8 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-UDACITY = REPO.parent / "shared" / "udacity"
+from mission.sweep import UDACITY, parse_seeds  # noqa: E402
+
 SPEED_BANDS = ((0.3, "< 0.3"), (1.5, "0.3-1.5"), (2.5, "1.5-2.5"), (3.5, "2.5-3.5"),
                (float("inf"), ">= 3.5"))
 MODES = ("explore", "approach", "pickup", "home", "done")
@@ -60,6 +61,13 @@ def parse_setting(text: str) -> tuple[str, Any]:
     return name.strip(), parsed
 
 
+def option_target(name: str) -> tuple[bool, str]:
+    """``"follower.decel"`` -> ``(True, "decel")`` (the path follower's), ``"turn_weight"`` ->
+    ``(False, "turn_weight")`` (the explorer's)."""
+    prefix = "follower."
+    return (True, name[len(prefix):]) if name.startswith(prefix) else (False, name)
+
+
 def check_settings(settings: dict[str, Any]) -> None:
     """ValueError for a name that is no option of the explorer (``ExplorerAutopilot``'s
     fields) or, as ``follower.NAME``, of its path follower (``PurePursuit``'s)."""
@@ -69,21 +77,19 @@ def check_settings(settings: dict[str, Any]) -> None:
     from explorer.control import PurePursuit
 
     for name in settings:
-        cls, attr = (PurePursuit, name[len("follower."):]) if name.startswith("follower.") \
-            else (ExplorerAutopilot, name)
+        follower, attr = option_target(name)
+        cls = PurePursuit if follower else ExplorerAutopilot
         if attr not in {f.name for f in dataclasses.fields(cls) if not f.name.startswith("_")}:
             raise ValueError(f"--set {name}: {cls.__name__} has no option {attr!r}")
 
 
 def apply_settings(pilot: Any, settings: dict[str, Any]) -> None:
-    """Set each option on the explorer ``pilot`` (``follower.NAME`` on its path follower);
-    an unknown name is an error, not a silent no-op."""
+    """Set each option (``check_settings``) on the explorer ``pilot``, ``follower.NAME`` on
+    its path follower."""
+    check_settings(settings)
     for name, value in settings.items():
-        target, attr = (pilot.follower, name[len("follower."):]) if name.startswith("follower.") \
-            else (pilot, name)
-        if not hasattr(target, attr):
-            raise ValueError(f"--set {name}: {type(target).__name__} has no option {attr!r}")
-        setattr(target, attr, value)
+        follower, attr = option_target(name)
+        setattr(pilot.follower if follower else pilot, attr, value)
 
 
 def motion_of(pilot: Any, speed: float) -> str:
@@ -101,22 +107,15 @@ def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]
     """One explorer mission on ``world`` (``"default"``, ``"udacity"`` or ``"generate:N"``)
     with ``settings`` applied; its report plus ``modes`` and ``motions`` (s per bucket) and
     ``all_in_at`` (s when the last sample was in the bed, None if never)."""
-    from autopilots import skip_insets
-    from autopilots.registry import create_autopilot
-    from mission.inprocess import run_inprocess
-    from roversim.simulator import RoverSim, build_world, ground_truth_of
+    from mission.inprocess import build_mission, run_inprocess
 
+    where: dict[str, Any] = {}
     if world == "udacity":
-        w = build_world(UDACITY / "calibration_images" / "map_bw.png",
-                        UDACITY / "spawn_points.json", seed)
+        where = {"world": UDACITY / "calibration_images" / "map_bw.png",
+                 "spawn_points": UDACITY / "spawn_points.json"}
     elif world.startswith("generate:"):
-        w = build_world(seed=seed, generate=int(world.split(":", 1)[1]))
-    else:
-        w = build_world(seed=seed)
-    sim = RoverSim(w)
-    sim.reset(seed=seed)
-    pilot = create_autopilot("explorer", ground_truth_of(w), fps=sim.fps)
-    skip_insets(pilot)
+        where = {"generate": int(world.split(":", 1)[1])}
+    sim, pilot = build_mission("explorer", seed, **where)
     apply_settings(pilot, settings)
     frame = 1.0 / sim.fps
     modes: collections.Counter = collections.Counter()
@@ -149,12 +148,6 @@ def quiet_worker(verbose: bool) -> None:
         logging.disable(logging.WARNING)
 
 
-def parse_seeds(text: str) -> list[int]:
-    from mission.sweep import parse_seeds as sweep_seeds
-
-    return sweep_seeds([text])
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -185,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         check_settings(settings)
     except ValueError as exc:
         p.error(str(exc))
-    jobs = [(w, s, args.duration, settings) for w in worlds for s in parse_seeds(args.seeds)]
+    jobs = [(w, s, args.duration, settings) for w in worlds for s in parse_seeds([args.seeds])]
     with ProcessPoolExecutor(max(1, args.jobs), initializer=quiet_worker,
                              initargs=(args.verbose,)) as pool:
         runs = list(pool.map(one_mission, *zip(*jobs)))

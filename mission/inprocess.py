@@ -119,18 +119,18 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
     }
 
 
-def mission(autopilot: str = "explorer", seed: int = 0, duration: float = 900.0,
-            world: Path | None = None, spawn_points: Path | None = None,
-            generate: int | None = None, chains: int = CHAINS, fps: float = 30.0,
-            n_samples: int | None = None, time_budget: float | None = None,
-            home_by: float | None = None,
-            start: tuple[float, float] | None = None, wire_like: bool = False,
-            insets: bool = False) -> dict:
-    """Build the world (``roversim.simulator.build_world``) and the autopilot (a name or
-    ``module:Class``, with the options it takes: ``fps``, ``time_budget``, ``home_by``), run
-    one mission in process, return its report (``run_inprocess``'s keys plus ``seed``, ``world``,
-    ``autopilot``). The answers' insets are drawn only with ``insets`` (nobody sees them here:
-    ``autopilots.skip_insets``)."""
+def build_mission(autopilot: str = "explorer", seed: int = 0,
+                  world: Path | None = None, spawn_points: Path | None = None,
+                  generate: int | None = None, fps: float = 30.0,
+                  n_samples: int | None = None, time_budget: float | None = None,
+                  home_by: float | None = None,
+                  start: tuple[float, float] | None = None,
+                  insets: bool = False) -> tuple[RoverSim, Any]:
+    """The reset simulator and the autopilot of one mission (``mission``'s arguments): the
+    world from ``roversim.simulator.build_world``, the autopilot a name or ``module:Class``
+    with the options it takes (``fps``, ``time_budget``, ``home_by``), its insets drawn only
+    with ``insets`` (``autopilots.skip_insets``). For a caller that runs ``run_inprocess``
+    itself (with its own hooks)."""
     w = build_world(world, spawn_points, seed, generate, start)
     kwargs = {} if n_samples is None else {"n_samples": n_samples}
     sim = RoverSim(w, fps=fps, **kwargs)
@@ -139,7 +139,22 @@ def mission(autopilot: str = "explorer", seed: int = 0, duration: float = 900.0,
                              home_by=home_by)
     if not insets:
         skip_insets(pilot)
+    return sim, pilot
+
+
+def mission(autopilot: str = "explorer", seed: int = 0, duration: float = 900.0,
+            world: Path | None = None, spawn_points: Path | None = None,
+            generate: int | None = None, chains: int = CHAINS, fps: float = 30.0,
+            n_samples: int | None = None, time_budget: float | None = None,
+            home_by: float | None = None,
+            start: tuple[float, float] | None = None, wire_like: bool = False,
+            insets: bool = False) -> dict:
+    """Build the mission (``build_mission``), run it in process, return its report
+    (``run_inprocess``'s keys plus ``seed``, ``world``, ``autopilot``). The answers' insets
+    are drawn only with ``insets`` (nobody sees them here)."""
+    sim, pilot = build_mission(autopilot, seed, world, spawn_points, generate, fps, n_samples,
+                               time_budget, home_by, start, insets)
     report = run_inprocess(pilot, sim, duration, chains=chains, fps=fps, wire_like=wire_like)
-    report.update({"seed": seed, "world": w.name, "autopilot": autopilot})
+    report.update({"seed": seed, "world": sim.world.name, "autopilot": autopilot})
     sim.close()
     return report
