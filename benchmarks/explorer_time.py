@@ -19,10 +19,11 @@ frame's 1/fps s):
   ``1.5-2.5``, ``2.5-3.5``, ``>= 3.5`` m/s.
 
 ``--set NAME=VALUE`` sets an explorer option before the mission (``ExplorerAutopilot``'s
-fields, e.g. ``turn_weight``) or, as ``follower.NAME``, one of the path follower's
-(``explorer.control.PurePursuit``: ``decel``, ``wall_speed_gain``, ...); VALUE is read as a
-Python literal. Prints a line per run and the means per world; ``--out`` writes every run's
-report and splits as JSON.
+fields, e.g. ``turn_weight``), as ``follower.NAME`` one of the path follower's
+(``explorer.control.PurePursuit``: ``decel``, ``wall_speed_gain``, ...), as ``grid.NAME`` one
+of the evidence grid's (``explorer.mapping.EvidenceGrid``: ``shadow_margin``, ...); VALUE is
+read as a Python literal. Prints a line per run and the means per world; ``--out`` writes every
+run's report and splits as JSON.
 """
 from __future__ import annotations
 
@@ -61,35 +62,53 @@ def parse_setting(text: str) -> tuple[str, Any]:
     return name.strip(), parsed
 
 
-def option_target(name: str) -> tuple[bool, str]:
-    """``"follower.decel"`` -> ``(True, "decel")`` (the path follower's), ``"turn_weight"`` ->
-    ``(False, "turn_weight")`` (the explorer's)."""
-    prefix = "follower."
-    return (True, name[len(prefix):]) if name.startswith(prefix) else (False, name)
+#: ``--set`` prefixes: the part of the explorer an option belongs to (none: the explorer's own)
+PARTS = ("follower", "grid")
+
+
+def option_target(name: str) -> tuple[str, str]:
+    """``"follower.decel"`` -> ``("follower", "decel")`` (the path follower's),
+    ``"grid.shadow_margin"`` -> ``("grid", "shadow_margin")`` (the evidence grid's),
+    ``"turn_weight"`` -> ``("", "turn_weight")`` (the explorer's)."""
+    part, dot, attr = name.partition(".")
+    return (part, attr) if dot and part in PARTS else ("", name)
+
+
+def option_names(part: str) -> set[str]:
+    """The options of the explorer (``part`` ""), its path follower ("follower": the
+    ``PurePursuit`` fields) or its evidence grid ("grid": ``EvidenceGrid``'s keyword
+    arguments)."""
+    import dataclasses
+    import inspect
+
+    from explorer.autopilot import ExplorerAutopilot
+    from explorer.control import PurePursuit
+    from explorer.mapping import EvidenceGrid
+
+    if part == "grid":
+        return set(inspect.signature(EvidenceGrid).parameters) - {"size", "projection"}
+    cls = PurePursuit if part == "follower" else ExplorerAutopilot
+    return {f.name for f in dataclasses.fields(cls) if not f.name.startswith("_")}
 
 
 def check_settings(settings: dict[str, Any]) -> None:
     """ValueError for a name that is no option of the explorer (``ExplorerAutopilot``'s
-    fields) or, as ``follower.NAME``, of its path follower (``PurePursuit``'s)."""
-    import dataclasses
-
-    from explorer.autopilot import ExplorerAutopilot
-    from explorer.control import PurePursuit
-
+    fields) or, as ``follower.NAME`` / ``grid.NAME``, of its path follower or evidence grid."""
     for name in settings:
-        follower, attr = option_target(name)
-        cls = PurePursuit if follower else ExplorerAutopilot
-        if attr not in {f.name for f in dataclasses.fields(cls) if not f.name.startswith("_")}:
-            raise ValueError(f"--set {name}: {cls.__name__} has no option {attr!r}")
+        part, attr = option_target(name)
+        if attr not in option_names(part):
+            owner = {"follower": "PurePursuit", "grid": "EvidenceGrid"}.get(part,
+                                                                          "ExplorerAutopilot")
+            raise ValueError(f"--set {name}: {owner} has no option {attr!r}")
 
 
 def apply_settings(pilot: Any, settings: dict[str, Any]) -> None:
     """Set each option (``check_settings``) on the explorer ``pilot``, ``follower.NAME`` on
-    its path follower."""
+    its path follower, ``grid.NAME`` on its evidence grid (before its first frame)."""
     check_settings(settings)
     for name, value in settings.items():
-        follower, attr = option_target(name)
-        setattr(pilot.follower if follower else pilot, attr, value)
+        part, attr = option_target(name)
+        setattr(getattr(pilot, part) if part else pilot, attr, value)
 
 
 def motion_of(pilot: Any, speed: float) -> str:
@@ -162,7 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", dest="settings", action="append", type=parse_setting, default=[],
                    metavar="NAME=VALUE",
                    help="an explorer option (e.g. turn_weight=30) or follower.NAME for the path "
-                        "follower's (e.g. follower.decel=2.0); repeatable")
+                        "follower's (e.g. follower.decel=2.0) or grid.NAME for the evidence grid's "
+                        "(e.g. grid.shadow_margin=1.0); repeatable")
     p.add_argument("--jobs", type=int, default=1, help="missions at once (default: 1)")
     p.add_argument("--out", type=Path, help="write every run's report and splits here (JSON)")
     p.add_argument("-v", "--verbose", action="store_true", help="log the missions' progress")

@@ -138,15 +138,22 @@ class ExplorerAutopilot(RoverAutopilot):
     from the start that counts as home; ``approach_timeout`` s before a rock is given up for now (a rock seen
     is tried again, from another side, while time remains: at most ``rock_attempts`` times);
     ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up;
+    ``look_angle`` deg: a frontier reached with its unknown cells more than this off the nose
+    is looked at (the rover turns in place towards them, for at most ``look_seconds`` s, until
+    they are within ``look_done_angle``) before it is given up: the camera looks where the rover
+    drives, so a side passage whose mouth the path ran along would otherwise be marked explored
+    unseen;
     ``loose_for`` s of planning on the world map's looser rule once no frontier is reachable.
 
     Glimpsed sand: while samples are missing, a cell with sand glimpsed (``EvidenceGrid.known``:
     a side passage seen past a bend) is known only once seen from within ``close_range`` m, so
     side passages are looked into on the way (a sample may lie there), and the wall feet are
-    searched once no frontier is left. With every sample in, exploring goes in two rounds: the
-    first takes every cell seen from within ``near_range`` m for known; when its frontiers run
-    out, the second looks closer at glimpsed sand again, visiting only the frontiers that pay
-    for their trip.
+    searched once no frontier is left, after the frontiers of sand glimpsed in the shadow of
+    obstacles (``EvidenceGrid.known(shadows=True)``: a passage behind boulders) with
+    ``stale_area`` m^2 unknown behind them. With every sample in, exploring goes in two rounds:
+    the first takes every cell seen from within ``near_range`` m for known; when its frontiers
+    run out, the second looks closer at glimpsed sand again, visiting only the frontiers that
+    pay for their trip.
 
     Stopping rule: with every sample in, exploring stops once the map has grown by less than
     ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
@@ -176,6 +183,9 @@ class ExplorerAutopilot(RoverAutopilot):
     home_radius: float = 3.0
     approach_timeout: float = 40.0
     goal_timeout: float = 40.0
+    look_angle: float = 40.0
+    look_done_angle: float = 20.0
+    look_seconds: float = 4.0
     final_approach: float = 2.2
     unreachable_patience: int = 8
     loose_for: float = 30.0
@@ -209,6 +219,11 @@ class ExplorerAutopilot(RoverAutopilot):
         self.path: np.ndarray | None = None
         self.goal: tuple[int, int] | None = None
         self.goal_since = 0  # tick of the last metre of progress towards the goal
+        # (yaw deg to face, tick to give up by, the frontier goal (x, y)) while looking at a
+        # frontier reached (see the class), else None
+        self.look: tuple[float, int, tuple[int, int]] | None = None
+        self.looks = 0  # frontiers looked at
+        self._known: np.ndarray | None = None  # the cells known at the last plan
         self._goal_left = math.inf  # m of path left at that progress
         self.target_rock: Rock | None = None
         self.approach_since = 0
@@ -315,6 +330,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "rocks_abandoned": sum(r.state == "abandoned" for r in self.grid.rocks.rocks),
             "recoveries": self.recoveries,
             "loose_plans": self.loose_plans,
+            "frontier_looks": self.looks,
             "recovery_steps": dict(collections.Counter(self.recovery.history)),
             "plans": self.plans,
             "frames_mapped": self.grid.frames_used,
@@ -463,6 +479,10 @@ class ExplorerAutopilot(RoverAutopilot):
                     self.completed_at = self.sim_time
                     log.info("%s: home at %.1f s, %.2f m from the start", self.name, self.sim_time, d)
                 return stop, False
+        if self.look is not None:
+            cmd = self._look(tick, pose, speed)
+            if cmd is not None:
+                return cmd, False
         if self.path is None:
             if self.mode == "home":
                 return self._home_direct(pose, speed), False
@@ -474,8 +494,14 @@ class ExplorerAutopilot(RoverAutopilot):
             left = self._path_left(pose)
             if left < self._goal_left - 1.0:  # a metre of progress: the timeout starts again
                 self._goal_left, self.goal_since = left, tick
-            if math.hypot(pose[0] - gx, pose[1] - gy) <= 1.5 or \
-                    tick - self.goal_since > self.goal_timeout * self.fps:
+            reached = math.hypot(pose[0] - gx, pose[1] - gy) <= 1.5
+            if reached or tick - self.goal_since > self.goal_timeout * self.fps:
+                yaw = self._look_yaw(self.goal, pose) if reached else None
+                if yaw is not None:
+                    self.look = (yaw, tick + int(self.look_seconds * self.fps), self.goal)
+                    self.looks += 1
+                    self.path = None
+                    return Command(0.0, 1.5, 0.0, True), False
                 self._exhaust(self.goal, 2.5)
                 self.goal, self.path = None, None
                 self.last_plan = -10 ** 9
@@ -542,6 +568,46 @@ class ExplorerAutopilot(RoverAutopilot):
         if memo is None or memo[0] is not self.path or memo[1] != i:
             memo = self._left_memo = (self.path, i, length_from(self.path, i))
         return memo[2]
+
+    def _look_yaw(self, goal: tuple[int, int], pose) -> float | None:
+        """The yaw (deg) to face to look at the unknown cells of the frontier at ``goal`` (x, y)
+        just reached: towards the unknown cells next to its frontier cells within 2.5 m (those
+        about to be marked explored), when they lie more than ``look_angle`` off the nose;
+        None when they do not (or there are fewer than 3)."""
+        known = self._known
+        if known is None or self._grid_costs is None:
+            return None
+        x, y = goal
+        y0, y1, x0, x1 = max(y - 4, 0), y + 5, max(x - 4, 0), x + 5
+        unknown = ~known[y0:y1, x0:x1]
+        free = self._grid_costs.free[y0:y1, x0:x1]
+        yy, xx = np.mgrid[y0:y1, x0:x1][:, :unknown.shape[0], :unknown.shape[1]]
+        near = np.hypot(xx - x, yy - y) <= 2.5
+        fronts = free & near & ndimage.binary_dilation(unknown, structure=EIGHT) & \
+            ~self.exhausted[y0:y1, x0:x1]
+        beyond = unknown & ndimage.binary_dilation(fronts, structure=EIGHT)
+        if np.count_nonzero(beyond) < 3:
+            return None
+        ux, uy = float(xx[beyond].mean()) + 0.5, float(yy[beyond].mean()) + 0.5
+        yaw = math.degrees(math.atan2(uy - pose[1], ux - pose[0]))
+        off = (yaw - pose[2] + 180.0) % 360.0 - 180.0
+        return yaw if abs(off) > self.look_angle else None
+
+    def _look(self, tick: int, pose, speed: float) -> Command | None:
+        """The command while looking at a frontier reached (``self.look``), or None once done
+        (facing it, out of time, or no longer exploring): then the frontier is given up."""
+        yaw, until, goal = self.look
+        off = (yaw - pose[2] + 180.0) % 360.0 - 180.0
+        if self.mode == "explore" and abs(off) > self.look_done_angle and tick < until:
+            if abs(speed) > 0.3:
+                return Command(0.0, 1.5, 0.0, True)
+            return Command(0.0, 0.0, math.copysign(MAX_STEER, off), True)
+        self.look = None
+        if self.mode == "explore":
+            self._exhaust(goal, 2.5)
+            self.goal, self.path = None, None
+            self.last_plan = -10 ** 9
+        return None
 
     def _wants_motion(self) -> bool:
         c = self.cmd
@@ -724,7 +790,7 @@ class ExplorerAutopilot(RoverAutopilot):
                 self.mode = "explore"
 
         closer = self.close_looks_at is not None  # the second round, every sample in
-        known = self.grid.known(glimpse=closer or self.rover.sample_count > 0)
+        known = self._known = self.grid.known(glimpse=closer or self.rover.sample_count > 0)
         cells = frontier_cells(grid.free, known, grid.window) & ~self.exhausted
         fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
                                    min_size=self.min_frontier, unknown=~known,
@@ -779,8 +845,21 @@ class ExplorerAutopilot(RoverAutopilot):
                 # The map is done but samples are missing: they sit at wall feet the camera has
                 # not looked at from close (a nook, behind a boulder), or behind a frontier too
                 # small to explore for the map (a pocket off a corridor). Visit those next.
-                fronts = frontier_clusters(self._search_cells(grid) | cells, costs, pose=pose,
-                                           turn_weight=self.turn_weight, window=grid.window)
+                # First, sand glimpsed in the shadow of obstacles: the map took it for known
+                # wall from the faces of the obstacles in front of it (a passage behind
+                # boulders, a whole region behind it on generate(11), seed 0).
+                # Those with stale_area m^2 or more unknown behind them (a wall foot's shadow
+                # has the wall's interior behind it, known: no sand votes there).
+                unseen = ~self.grid.known(shadows=True)
+                hidden = frontier_cells(grid.free, ~unseen, grid.window) & ~self.exhausted
+                fronts = [f for f in frontier_clusters(hidden, costs, pose=pose,
+                                                       turn_weight=self.turn_weight, unknown=unseen,
+                                                       behind_radius=self.behind_radius,
+                                                       window=grid.window)
+                          if f.behind >= self.stale_area] if hidden.any() else []
+                if not fronts:
+                    fronts = frontier_clusters(self._search_cells(grid) | cells, costs, pose=pose,
+                                               turn_weight=self.turn_weight, window=grid.window)
                 if fronts and not self.searching:
                     log.info("%s: map explored at %.1f s, %d sample(s) missing: searching the "
                              "wall feet", self.name, self.sim_time, self.rover.sample_count)

@@ -79,7 +79,8 @@ def nearest_rock_pixel(rock, pixels, dist, rock_range):
 def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
               near_range, close_range, obstacle_range,
               seen, seen_near, seen_close, nav_votes, obs_votes, scratch, touched,
-              half_nav, half_obs, half_scratch, half_touched):
+              half_nav, half_obs, half_scratch, half_touched, bins, shadow, shadow_margin,
+              obs_shadowed):
     """One frame's votes into the evidence grid, in place (``EvidenceGrid.update``).
 
     Ground points ``gx``, ``gy`` (m, rover frame, x forward, y left), ``dist`` (m from the
@@ -92,7 +93,7 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
     ``obs_votes`` + min(1, (obstacle_range / max(dist, 1e-3))^2).
 
     As NumPy's ``grid += np.bincount(cells, weights, minlength)``: each cell's votes of the
-    frame are summed in float64 in pixel order (``scratch``, (5, size * size) float64, all
+    frame are summed in float64 in pixel order (``scratch``, (6, size * size) float64, all
     zero, left zero), then added once to the float32 grids (``float32(float64(grid) +
     sum)``). ``touched`` (int64, at least ``pixels.size`` long) is working space. The grids
     are (size, size) float32 ``[y, x]``. Returns the number of voting pixels.
@@ -101,7 +102,21 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
     ``half_nav`` and ``half_obs`` ((2 size, 2 size) float32 ``[y, x]``: sub-cell
     (int(2 wx), int(2 wy))), with ``half_scratch`` ((3, 4 size * size) float64, all zero, left
     zero: per sub-cell count, navigable, obstacle) and ``half_touched`` (as ``touched``).
+
+    Shadows: ``bins`` (int64 per pixel) is the pixel's bearing bin from the camera, ``shadow``
+    (float64 per bin, all ``inf``, left ``inf``) working space. An obstacle pixel more than
+    ``shadow_margin`` m beyond the nearest obstacle pixel of its bin (within ``reach``) lies in
+    that obstacle's shadow: the flat-ground projection puts the obstacle's face on ground it
+    hides (a wall's interior, or a passage behind a boulder). Its weight goes to
+    ``obs_shadowed`` too (a (size, size) float32 grid, summed like the others; scratch row 5).
+    ``shadow_margin`` ``inf``: no shadows.
     """
+    shadows = shadow_margin < np.inf
+    if shadows:
+        for i in range(pixels.size):
+            d = dist[i]
+            if d <= reach and obstacles[pixels[i]] != 0 and d < shadow[bins[i]]:
+                shadow[bins[i]] = d
     n_touched = 0
     n_half = 0
     voters = 0
@@ -137,6 +152,8 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
             w = min(1.0, q * q)
             scratch[4, cell] += w
             half_scratch[2, half] += w
+            if shadows and d > shadow[bins[i]] + shadow_margin:
+                scratch[5, cell] += w
     for k in range(n_half):
         half = half_touched[k]
         hy = half // (2 * size)
@@ -154,8 +171,12 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
         seen_close[cy, cx] = np.float32(np.float64(seen_close[cy, cx]) + scratch[2, cell])
         nav_votes[cy, cx] = np.float32(np.float64(nav_votes[cy, cx]) + scratch[3, cell])
         obs_votes[cy, cx] = np.float32(np.float64(obs_votes[cy, cx]) + scratch[4, cell])
-        for j in range(5):
+        obs_shadowed[cy, cx] = np.float32(np.float64(obs_shadowed[cy, cx]) + scratch[5, cell])
+        for j in range(6):
             scratch[j, cell] = 0.0
+    if shadows:
+        for i in range(pixels.size):
+            shadow[bins[i]] = np.inf
     return voters
 
 

@@ -158,6 +158,10 @@ class EvidenceGrid:
     not navigable with this many navigable votes or more (sand glimpsed, e.g. a passage seen
     past a bend) is known only once seen from within ``close_range`` (``known``).
 
+    ``obs_shadowed``: the part of ``obs`` from obstacle pixels more than ``shadow_margin`` m
+    beyond the nearest obstacle pixel of their bearing (``shadow_bin`` deg bins) in their
+    frame: in its shadow, so the flat-ground projection put its face there (``known``).
+
     ``half_nav`` / ``half_obs`` hold the same votes per half-metre sub-cell ((2 size, 2 size),
     ``[y, x]``), for the world map only: a cell is navigable there too when two of its four
     sub-cells have ``half_min_pixels`` navigable votes and ``half_ratio`` of their votes
@@ -172,6 +176,7 @@ class EvidenceGrid:
                  tilt_range: float = 6.0, obstacle_range: float = 4.0,
                  near_range: float = 7.0, close_range: float = 4.0, glimpse_pixels: float = 30.0,
                  half_min_pixels: float = 5.0, half_ratio: float = 0.15,
+                 shadow_margin: float = 1.0, shadow_bin: float = 1.0,
                  projection=None) -> None:
         self.size = size
         self.max_range = max_range
@@ -189,6 +194,9 @@ class EvidenceGrid:
         self.glimpse_pixels = glimpse_pixels
         self.half_min_pixels = half_min_pixels
         self.half_ratio = half_ratio
+        self.shadow_margin = shadow_margin
+        self.shadow_bin = shadow_bin
+        self._bins: tuple | None = None  # (gx, gy, bins, working space) of the last ground points
         # Where the top-down pixels lie on the ground: the Unity camera's true geometry, for the
         # body's attitude (explorer.ground), not the standard warp's 10 px per metre.
         self.projection = GroundProjection() if projection is None else projection
@@ -197,6 +205,7 @@ class EvidenceGrid:
         self.seen = np.zeros((size, size), np.float32)
         self.seen_near = np.zeros((size, size), np.float32)
         self.seen_close = np.zeros((size, size), np.float32)
+        self.obs_shadowed = np.zeros((size, size), np.float32)
         self.half_nav = np.zeros((2 * size, 2 * size), np.float32)
         self.half_obs = np.zeros((2 * size, 2 * size), np.float32)
         self.rocks = RockCatalog()
@@ -206,7 +215,7 @@ class EvidenceGrid:
         self._navigable_loose: np.ndarray | None = None
         self._obstacle: np.ndarray | None = None
         # working space of ``add_votes``: a frame's per-cell sums (left zero) and touched cells
-        self._scratch = np.zeros((5, size * size))
+        self._scratch = np.zeros((6, size * size))
         self._touched = np.empty(len(self.projection.pixels), np.int64)
         self._half_scratch = np.zeros((3, 4 * size * size))
         self._half_touched = np.empty(len(self.projection.pixels), np.int64)
@@ -243,10 +252,26 @@ class EvidenceGrid:
                   float(self.close_range), float(self.obstacle_range),
                   self.seen, self.seen_near, self.seen_close, self.nav, self.obs,
                   self._scratch, self._touched,
-                  self.half_nav, self.half_obs, self._half_scratch, self._half_touched)
+                  self.half_nav, self.half_obs, self._half_scratch, self._half_touched,
+                  *self._shadow_bins(gx, gy), self.obs_shadowed)
         self.frames_used += 1
         self._navigable = self._navigable_loose = self._obstacle = None
         return True
+
+    def _shadow_bins(self, gx: np.ndarray, gy: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``add_votes``' shadow arguments for ground points ``gx``, ``gy`` (m, rover frame):
+        each point's bearing bin (``shadow_bin`` deg wide) from the camera, the bins' working
+        space, the margin."""
+        if self._bins is None or self._bins[0] is not gx or self._bins[1] is not gy:
+            if self.shadow_margin < math.inf:
+                bearing = np.degrees(np.arctan2(gy, gx - self.projection.camera_x))
+                bins = np.nan_to_num((bearing + 180.0) / self.shadow_bin).astype(np.int64)
+                bins = np.clip(bins, 0, None)
+            else:
+                bins = np.zeros(len(gx), np.int64)
+            space = np.full(int(bins.max(initial=0)) + 1, np.inf)
+            self._bins = (gx, gy, bins, space)
+        return self._bins[2], self._bins[3], float(self.shadow_margin)
 
     def _add_rock(self, x: float, y: float, c: float, s: float, gx: np.ndarray, gy: np.ndarray,
                   dist: np.ndarray, rock: np.ndarray, tick: int) -> None:
@@ -292,7 +317,7 @@ class EvidenceGrid:
         return self._obstacle
 
     def known(self, min_seen: float = 60.0, min_close: float = 50.0,
-              glimpse: bool = True) -> np.ndarray:
+              glimpse: bool = True, shadows: bool = False) -> np.ndarray:
         """Cells with nothing more to learn: decided navigable (navigable pixels are right at
         any range), or covered with ``min_seen`` pixels from within ``near_range`` m. Far
         obstacle pixels are often floor hidden behind a bend or darkened by distance, so a cell
@@ -300,11 +325,16 @@ class EvidenceGrid:
         needs ``min_close`` pixels from within ``close_range`` m too: a side passage seen
         obliquely from the corridor is looked at from close, a plain wall (no sand votes) is
         known from ``near_range``. With ``glimpse`` False, glimpsed sand is known from
-        ``near_range`` like the rest."""
-        if not glimpse:
-            return self.navigable | (self.seen_near >= min_seen)
-        glimpsed = (self.nav >= self.glimpse_pixels) & (self.seen_close < min_close)
-        return self.navigable | ((self.seen_near >= min_seen) & ~glimpsed)
+        ``near_range`` like the rest. With ``shadows``, glimpsed sand not navigable whose
+        obstacle votes came mostly from the shadow of a nearer obstacle (``obs_shadowed``: the
+        faces of boulders in front of a passage) is not known either, from however close it
+        was seen (a wall's interior, also in shadow, has no sand votes: it stays known)."""
+        seen = self.seen_near >= min_seen
+        if glimpse:
+            seen &= ~((self.nav >= self.glimpse_pixels) & (self.seen_close < min_close))
+        if shadows:
+            seen &= ~((self.obs_shadowed > 0.5 * self.obs) & (self.nav >= self.glimpse_pixels))
+        return self.navigable | seen
 
     def write_worldmap(self, worldmap: np.ndarray) -> None:
         """Write the decisions into the starter's world map, in place.
@@ -335,9 +365,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("dataset", type=Path, nargs="?",
                         default=Path(__file__).resolve().parents[1].parent / "shared" / "udacity" / "test_dataset")
+    parser.add_argument("--shadow-margin", type=float, default=EvidenceGrid().shadow_margin,
+                        help="m beyond the nearest obstacle pixel of a bearing where pixels not "
+                             "navigable stop counting (EvidenceGrid's shadow_margin; inf: never)")
     args = parser.parse_args()
     truth = load_ground_truth(args.dataset.parent / "calibration_images" / "map_bw.png")
-    grid = EvidenceGrid()
+    grid = EvidenceGrid(shadow_margin=args.shadow_margin)
     frames = read_recording(args.dataset)
     for tick, (row, image) in enumerate(iter_recording_images(frames)):
         _, nav, obs, rock = perception.segment(image)

@@ -92,6 +92,42 @@ def test_evidence_grid_votes_and_decides_by_balance():
     assert grid.nav[100, 103] == pytest.approx(3 * grid.obs[100, 103] / 2, rel=1e-3)
 
 
+def test_glimpsed_sand_in_the_shadow_of_a_nearer_obstacle_is_unknown_to_the_search():
+    """The flat-ground projection puts a boulder's face on the ground behind it: on
+    generate(11), seed 0, a passage between boulders got thousands of obstacle votes that way and
+    was taken for known wall; the sixth sample and 436 m^2 behind it were never found (issue
+    #16). Obstacle pixels more than shadow_margin m beyond the nearest obstacle pixel of their
+    bearing are counted in obs_shadowed as well; sand glimpsed there is known by the plain rule
+    (exploring is unchanged), not with shadows (the search for a missing sample). A wall's
+    interior, in shadow too but with no sand votes, stays known; no shadows with margin inf."""
+    def frame(grid, sand_behind: bool):
+        gx, gy, dist = grid.projection.ground()
+        px = grid.projection.pixels
+        flat = np.zeros(perception.FOV_MASK.size, np.uint8)
+        nav, face = flat.copy(), flat.copy()
+        nav[px[gx < 3.0]] = 1  # floor up to 3 m
+        face[px[(gx >= 3.0) & (gx < 7.0)]] = 1  # a boulder at 3 m, its face beyond
+        if sand_behind:  # sand glimpsed past it (the passage), at 5-6 m, on some bearings
+            glimpse = (gx >= 5.0) & (gx < 6.0) & (np.abs(gy) < 0.2)
+            nav[px[glimpse]], face[px[glimpse]] = 1, 0
+        shape = perception.FOV_MASK.shape
+        return nav.reshape(shape), face.reshape(shape), flat.reshape(shape)
+
+    shaded, plain, wall = _grid(shadow_margin=1.0), _grid(shadow_margin=math.inf), _grid()
+    for _ in range(12):
+        for grid, sand in ((shaded, True), (plain, True), (wall, False)):
+            grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *frame(grid, sand))
+    assert shaded.obs[100, 103] > 0 and shaded.obs_shadowed[100, 103] == 0  # the foot, in view
+    assert shaded.obs_shadowed[100, 105] == shaded.obs[100, 105] > 0  # the face, as ground
+    assert np.array_equal(shaded.obs, plain.obs) and np.array_equal(shaded.nav, plain.nav)
+    assert not plain.obs_shadowed.any()
+    assert shaded.nav[100, 105] >= shaded.glimpse_pixels and not shaded.navigable[100, 105]
+    assert shaded.known(glimpse=False)[100, 105]
+    assert plain.known(glimpse=False, shadows=True)[100, 105]
+    assert not shaded.known(glimpse=False, shadows=True)[100, 105]  # sand in a shadow
+    assert wall.known(shadows=True)[100, 105]  # shadow, no sand: a wall's interior
+
+
 def test_the_reported_map_takes_wall_foot_sand_that_planning_keeps_clear_of():
     """A cell with 1 navigable view in 3 (sand half in a wall's shade): navigable on the world
     map reported and scored (map_ratio 0.25), not for planning (nav_ratio 0.4)."""
@@ -594,6 +630,35 @@ def test_searches_the_wall_feet_for_missing_samples_once_the_map_is_done():
     assert pilot.summary()["searched"]
 
 
+def test_the_search_goes_first_to_sand_glimpsed_in_a_shadow_with_ground_unseen_behind():
+    """generate(11), seed 0 (issue #16): a sample missing, the map explored, the wall feet
+    searched for 220 s all over the map while the passage to the missing region lay behind
+    boulders, its sand glimpsed in their shadow. The search goes there first, even past a
+    nearer wall foot not yet looked at from close; sand in a shadow with nothing unseen behind
+    it (a nook) is not worth it, and the wall feet are next."""
+    def room(behind: bool) -> ExplorerAutopilot:
+        pilot = _pilot()
+        pilot.rover.sample_count = 1
+        g = pilot.grid
+        g.nav[5:16, 5:16] = 1000  # a fully known room
+        g.seen_near[:, :] = g.seen_close[:, :] = 1000
+        g.seen_close[5:16, 4] = 0  # its west wall foot, nearer, never looked at from close
+        g.nav[9:12, 16], g.obs[9:12, 16] = 300, 3000  # east: sand glimpsed in a boulder's shadow
+        g.obs_shadowed[9:12, 16] = 2900
+        if behind:
+            g.seen_near[2:30, 17:40] = 0  # and beyond it ground never seen
+        g._navigable = g._navigable_loose = g._obstacle = None
+        return pilot
+
+    pilot = room(behind=True)
+    pilot._plan(5, (7.5, 10.5, 0.0))
+    assert pilot.mode == "explore" and pilot.searching and pilot.path is not None
+    assert pilot.goal[0] == 15 and 8 <= pilot.goal[1] <= 12  # at the shadowed sand, east
+    nook = room(behind=False)
+    nook._plan(5, (7.5, 10.5, 0.0))
+    assert nook.searching and nook.goal[0] <= 6  # the west wall foot
+
+
 def test_no_way_home_clears_the_blocked_marks_then_gets_as_close_as_the_map_allows():
     pilot = _pilot()
     pilot.start_pose = (30.5, 10.5, 0.0)
@@ -886,6 +951,52 @@ def test_a_long_trip_to_a_frontier_is_not_given_up_while_it_makes_progress():
     for tick in range(400, 400 + 120, 5):  # then it stops moving: given up after 10 s
         pilot._decide(tick, (50.5, 10.5, 0.0))
     assert pilot.exhausted[10, 80] and pilot.goal != (80, 10)
+
+
+def test_a_frontier_reached_with_its_unknown_off_the_nose_is_looked_at_before_it_is_given_up():
+    """The camera looks where the rover drives: on the default world (seed 0) a side passage
+    whose mouth the path ran along was marked explored unseen, 89 m^2 of it never mapped (issue
+    #16). Reached heading north with the unknown west, the rover turns in place left until the
+    unknown is within look_done_angle, then gives the frontier up; reached facing it, at once."""
+    def corridor(yaw: float) -> ExplorerAutopilot:
+        pilot = _pilot(fps=10.0)
+        g = pilot.grid
+        g.nav[5:40, 10:14] = 1000  # a corridor north, known
+        g.seen_near[:, :] = 1000
+        g.seen_near[19:24, 3:10] = 0  # a side passage west of it, at y 19-23, never seen
+        g._navigable = g._navigable_loose = g._obstacle = None
+        pilot.rover.sample_count = 0
+        pilot._known = g.known(glimpse=False)
+        pilot._grid_costs = planning.cost_grid(g.navigable)
+        pilot.mode, pilot.goal, pilot.goal_since = "explore", (10, 21), 0
+        pilot.path = np.array([[11.5, 10.5], [11.0, 16.0], [10.5, 21.5]])
+        pilot.last_plan = 10 ** 9  # no replanning in this test
+        pilot.rover.pos, pilot.rover.yaw = (10.8, 21.2), yaw
+        return pilot
+
+    pilot = corridor(90.0)
+    cmd, _ = pilot._decide(100, (10.8, 21.2, 90.0))
+    assert pilot.look is not None and pilot.looks == 1 and not pilot.exhausted[21, 10]
+    assert 150.0 < pilot.look[0] < 210.0  # towards the passage, west
+    assert pilot.summary()["frontier_looks"] == 1
+    yaw, tick, steers = 90.0, 101, []
+    while pilot.look is not None and tick < 200:
+        cmd, _ = pilot._decide(tick, (10.8, 21.2, yaw))
+        if pilot.look is not None:
+            assert cmd.turning_in_place and cmd.throttle == 0.0
+            steers.append(cmd.steer)
+        yaw, tick = yaw + 5.0, tick + 1
+    assert steers and all(s > 0 for s in steers)  # left, the short way round
+    assert pilot.look is None and pilot.exhausted[21, 10] and pilot.goal is None
+    assert abs(yaw - 5.0 - 180.0) <= 2 * pilot.look_done_angle  # stopped facing the passage
+    facing = corridor(180.0)
+    facing._decide(100, (10.8, 21.2, 180.0))
+    assert facing.look is None and facing.looks == 0 and facing.exhausted[21, 10]
+    # Timed out on the way (not reached): given up without a look.
+    late = corridor(90.0)
+    late.goal_since, late._goal_left = -10 ** 6, 0.0  # no progress for ever
+    late._decide(100, (10.8, 15.0, 90.0))
+    assert late.look is None and late.exhausted[21, 10]
 
 
 def _rocks_pilot(samples):

@@ -32,9 +32,19 @@ def reference_votes(grid: mapping.EvidenceGrid, x, y, c, s, reach, gx, gy, dist,
     wy = y + s * gx[keep] + c * gy[keep]
     d = dist[keep]
     pixels = grid.projection.pixels[keep]
+    shaded = np.zeros(d.size, bool)  # obstacle pixels beyond the nearest of their bearing
+    if grid.shadow_margin < math.inf:
+        bearing = np.degrees(np.arctan2(gy, gx - grid.projection.camera_x))
+        bins = np.nan_to_num((bearing + 180.0) / grid.shadow_bin).astype(np.int64)
+        bins = np.clip(bins, 0, None)[keep]
+        obs_k = obstacles.ravel()[pixels].astype(bool)
+        first = np.full(bins.max(initial=0) + 1, np.inf)
+        np.minimum.at(first, bins[obs_k], d[obs_k])
+        shaded = first[bins] + grid.shadow_margin < d
     inside = (wx >= 0) & (wx < grid.size) & (wy >= 0) & (wy < grid.size)
     if not inside.all():
         wx, wy, d, pixels = wx[inside], wy[inside], d[inside], pixels[inside]
+        shaded = shaded[inside]
     cells = wy.astype(np.int64) * grid.size + wx.astype(np.int64)
     near = d <= grid.near_range
     n = grid.size * grid.size
@@ -47,6 +57,8 @@ def reference_votes(grid: mapping.EvidenceGrid, x, y, c, s, reach, gx, gy, dist,
     obs_weight = np.minimum(1.0, (grid.obstacle_range / np.maximum(d[obs_px], 1e-3)) ** 2)
     grid.nav += np.bincount(cells[nav_px], minlength=n).reshape(shape)
     grid.obs += np.bincount(cells[obs_px], weights=obs_weight, minlength=n).reshape(shape)
+    grid.obs_shadowed += np.bincount(cells[obs_px & shaded], weights=obs_weight[shaded[obs_px]],
+                                     minlength=n).reshape(shape)
     halves = (2 * wy).astype(np.int64) * (2 * grid.size) + (2 * wx).astype(np.int64)
     h, half_shape = 4 * n, (2 * grid.size, 2 * grid.size)
     grid.half_nav += np.bincount(halves[nav_px], minlength=h).reshape(half_shape)
@@ -109,11 +121,12 @@ def test_ground_hits_of_rays_above_the_horizon_are_nan():
 
 
 # --------------------------------------------------------------------------- votes
+@pytest.mark.parametrize("shadow_margin", [math.inf, 1.0, 0.3])
 @pytest.mark.parametrize("density", [0.0, 0.05, 0.5, 1.0])
-def test_update_votes_equal_numpy_over_frames(density):
+def test_update_votes_equal_numpy_over_frames(density, shadow_margin):
     rng = np.random.default_rng(int(density * 100))
-    grid = mapping.EvidenceGrid()
-    ref = mapping.EvidenceGrid()
+    grid = mapping.EvidenceGrid(shadow_margin=shadow_margin)
+    ref = mapping.EvidenceGrid(shadow_margin=shadow_margin)
     # poses inside the map, at its edges (part of the view off the map) and tilted
     poses = [((100.3, 80.7), 0.0, 0.0, 0.0), ((1.2, 0.4), 225.0, 0.5, 359.6),
              ((199.6, 150.0), 10.0, 359.0, 0.8), ((50.0, 199.9), 90.0, 1.9, 0.0),
@@ -130,9 +143,17 @@ def test_update_votes_equal_numpy_over_frames(density):
         reach = min(ref.max_range, ref.tilt_range / tilt if tilt > 0 else math.inf)
         c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
         reference_votes(ref, pos[0], pos[1], c, s, reach, gx, gy, dist, nav, obs)
-        for name in ("seen", "seen_near", "seen_close", "nav", "obs", "half_nav", "half_obs"):
+        for name in ("seen", "seen_near", "seen_close", "nav", "obs", "obs_shadowed", "half_nav",
+                     "half_obs"):
             np.testing.assert_array_equal(getattr(grid, name), getattr(ref, name), err_msg=name)
     assert not grid._scratch.any() and not grid._half_scratch.any()
+    if shadow_margin < math.inf:  # the shadows' working space left as it was
+        space = grid._bins[3]
+        assert np.isposinf(space).all()
+        if 0 < density < 1:  # (at density 1 every pixel is navigable: no obstacle pixels)
+            assert 0 < grid.obs_shadowed.sum() < grid.obs.sum()
+    else:
+        assert not grid.obs_shadowed.any()
     if density:  # every navigable vote in one of the cell's four sub-cells
         np.testing.assert_allclose(grid.half_nav.reshape(WORLD_SIZE, 2, WORLD_SIZE, 2).sum(axis=(1, 3)),
                                    grid.nav)
@@ -140,16 +161,18 @@ def test_update_votes_equal_numpy_over_frames(density):
 
 def test_update_votes_with_the_standard_projection_and_bool_masks():
     rng = np.random.default_rng(5)
-    grid = mapping.EvidenceGrid(projection=ground.StandardProjection())
-    ref = mapping.EvidenceGrid(projection=ground.StandardProjection())
+    grid = mapping.EvidenceGrid(projection=ground.StandardProjection(), shadow_margin=1.0)
+    ref = mapping.EvidenceGrid(projection=ground.StandardProjection(), shadow_margin=1.0)
     for k in range(5):
         nav, obs, rock = _random_masks(rng, 0.3)
         grid.update((60.0 + k, 70.0), 40.0 * k, 0.0, 0.0, nav.astype(bool), obs.astype(bool), rock)
         gx, gy, dist = ref.projection.ground()
         c, s = math.cos(math.radians(40.0 * k)), math.sin(math.radians(40.0 * k))
         reference_votes(ref, 60.0 + k, 70.0, c, s, ref.max_range, gx, gy, dist, nav, obs)
-    for name in ("seen", "seen_near", "seen_close", "nav", "obs", "half_nav", "half_obs"):
+    for name in ("seen", "seen_near", "seen_close", "nav", "obs", "obs_shadowed", "half_nav",
+                 "half_obs"):
         np.testing.assert_array_equal(getattr(grid, name), getattr(ref, name), err_msg=name)
+    assert grid.obs_shadowed.any()
 
 
 @pytest.mark.parametrize("density", [0.0, 0.0005, 0.01, 0.3])

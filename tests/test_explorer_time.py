@@ -24,6 +24,9 @@ def test_an_unknown_option_is_an_error() -> None:
         explorer_time.check_settings({"turn_wieght": 1.0})
     with pytest.raises(ValueError, match="PurePursuit"):
         explorer_time.check_settings({"follower.nope": 1.0})
+    explorer_time.check_settings({"grid.shadow_margin": 1.0, "grid.nav_ratio": 0.4})
+    with pytest.raises(ValueError, match="EvidenceGrid"):
+        explorer_time.check_settings({"grid.nope": 1.0})
     with pytest.raises(SystemExit):
         explorer_time.main(["--set", "follower.nope=1", "--duration", "1"])
 
