@@ -138,11 +138,12 @@ class ExplorerAutopilot(RoverAutopilot):
     from the start that counts as home; ``approach_timeout`` s before a rock is given up for now (a rock seen
     is tried again, from another side, while time remains: at most ``rock_attempts`` times);
     ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up;
-    ``look_angle`` deg: a frontier reached with its unknown cells more than this off the nose
-    is looked at (the rover turns in place towards them, for at most ``look_seconds`` s, until
-    they are within ``look_done_angle``) before it is given up: the camera looks where the rover
-    drives, so a side passage whose mouth the path ran along would otherwise be marked explored
-    unseen;
+    ``look_angle`` deg (None, the default: off): a frontier reached with its unknown cells more
+    than this off the nose is looked at (the rover turns in place towards them, for at most
+    ``look_seconds`` s, until they are within ``look_done_angle``) before it is given up: the
+    camera looks where the rover drives, so a side passage whose mouth the path ran along is
+    otherwise marked explored unseen (off by default: measured faster on generated worlds but
+    slower on Udacity's map, see the README);
     ``loose_for`` s of planning on the world map's looser rule once no frontier is reachable.
 
     Glimpsed sand: while samples are missing, a cell with sand glimpsed (``EvidenceGrid.known``:
@@ -183,7 +184,7 @@ class ExplorerAutopilot(RoverAutopilot):
     home_radius: float = 3.0
     approach_timeout: float = 40.0
     goal_timeout: float = 40.0
-    look_angle: float = 40.0
+    look_angle: float | None = None  # off; 40 looks (README: "Looking before giving a frontier up")
     look_done_angle: float = 20.0
     look_seconds: float = 4.0
     final_approach: float = 2.2
@@ -573,10 +574,15 @@ class ExplorerAutopilot(RoverAutopilot):
         """The yaw (deg) to face to look at the unknown cells of the frontier at ``goal`` (x, y)
         just reached: towards the unknown cells next to its frontier cells within 2.5 m (those
         about to be marked explored), when they lie more than ``look_angle`` off the nose;
-        None when they do not (or there are fewer than 3)."""
+        None when they do not (or there are fewer than 3), when looks are off (``look_angle``
+        None), or when a look of ``look_seconds`` would no longer fit before ``home_by`` with
+        the trip home."""
         known = self._known
-        if known is None or self._grid_costs is None:
+        if self.look_angle is None or known is None or self._grid_costs is None:
             return None
+        eta = self.home_eta
+        if eta is not None and self.sim_time + eta + self.look_seconds >= self.home_by:
+            return None  # no time for it before the deadline (see "Home by a deadline")
         x, y = goal
         y0, y1, x0, x1 = max(y - 4, 0), y + 5, max(x - 4, 0), x + 5
         unknown = ~known[y0:y1, x0:x1]

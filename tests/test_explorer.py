@@ -956,10 +956,11 @@ def test_a_long_trip_to_a_frontier_is_not_given_up_while_it_makes_progress():
 def test_a_frontier_reached_with_its_unknown_off_the_nose_is_looked_at_before_it_is_given_up():
     """The camera looks where the rover drives: on the default world (seed 0) a side passage
     whose mouth the path ran along was marked explored unseen, 89 m^2 of it never mapped (issue
-    #16). Reached heading north with the unknown west, the rover turns in place left until the
-    unknown is within look_done_angle, then gives the frontier up; reached facing it, at once."""
-    def corridor(yaw: float) -> ExplorerAutopilot:
-        pilot = _pilot(fps=10.0)
+    #16). With look_angle 40: reached heading north with the unknown west, the rover turns in
+    place left until the unknown is within look_done_angle, then gives the frontier up; reached
+    facing it, at once. With looks off (the default), at once."""
+    def corridor(yaw: float, look_angle: float | None = 40.0) -> ExplorerAutopilot:
+        pilot = _pilot(fps=10.0, look_angle=look_angle)
         g = pilot.grid
         g.nav[5:40, 10:14] = 1000  # a corridor north, known
         g.seen_near[:, :] = 1000
@@ -992,6 +993,10 @@ def test_a_frontier_reached_with_its_unknown_off_the_nose_is_looked_at_before_it
     facing = corridor(180.0)
     facing._decide(100, (10.8, 21.2, 180.0))
     assert facing.look is None and facing.looks == 0 and facing.exhausted[21, 10]
+    off = corridor(90.0, look_angle=None)  # the default: no looks
+    off._decide(100, (10.8, 21.2, 90.0))
+    assert off.look is None and off.looks == 0 and off.exhausted[21, 10]
+    assert ExplorerAutopilot.look_angle is None
     # Timed out on the way (not reached): given up without a look.
     late = corridor(90.0)
     late.goal_since, late._goal_left = -10 ** 6, 0.0  # no progress for ever
