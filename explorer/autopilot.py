@@ -42,6 +42,7 @@ from scipy import ndimage
 from autopilots.base import RoverAutopilot
 
 from .control import MAX_STEER, Command, PurePursuit, clamp, to_rover_frame
+from .ground import wrap_degrees
 from .mapping import EvidenceGrid, Rock
 from .planning import (EIGHT, PathPlanner, cost_grid, frontier_cells, frontier_clusters, length_from,
                        nearest_point)
@@ -581,29 +582,27 @@ class ExplorerAutopilot(RoverAutopilot):
         if self.look_angle is None or known is None or self._grid_costs is None:
             return None
         eta = self.home_eta
-        if eta is not None and self.sim_time + eta + self.look_seconds >= self.home_by:
+        if self.home_by is not None and eta is not None and \
+                self.sim_time + eta + self.look_seconds >= self.home_by:
             return None  # no time for it before the deadline (see "Home by a deadline")
         x, y = goal
-        y0, y1, x0, x1 = max(y - 4, 0), y + 5, max(x - 4, 0), x + 5
-        unknown = ~known[y0:y1, x0:x1]
-        free = self._grid_costs.free[y0:y1, x0:x1]
-        yy, xx = np.mgrid[y0:y1, x0:x1][:, :unknown.shape[0], :unknown.shape[1]]
-        near = np.hypot(xx - x, yy - y) <= 2.5
-        fronts = free & near & ndimage.binary_dilation(unknown, structure=EIGHT) & \
-            ~self.exhausted[y0:y1, x0:x1]
+        w = (slice(max(y - 4, 0), y + 5), slice(max(x - 4, 0), x + 5))
+        unknown = ~known[w]
+        yy, xx = np.mgrid[w][:, :unknown.shape[0], :unknown.shape[1]]
+        fronts = frontier_cells(self._grid_costs.free, known, w)[w] & \
+            (np.hypot(xx - x, yy - y) <= 2.5) & ~self.exhausted[w]
         beyond = unknown & ndimage.binary_dilation(fronts, structure=EIGHT)
         if np.count_nonzero(beyond) < 3:
             return None
         ux, uy = float(xx[beyond].mean()) + 0.5, float(yy[beyond].mean()) + 0.5
         yaw = math.degrees(math.atan2(uy - pose[1], ux - pose[0]))
-        off = (yaw - pose[2] + 180.0) % 360.0 - 180.0
-        return yaw if abs(off) > self.look_angle else None
+        return yaw if abs(wrap_degrees(yaw - pose[2])) > self.look_angle else None
 
     def _look(self, tick: int, pose, speed: float) -> Command | None:
         """The command while looking at a frontier reached (``self.look``), or None once done
         (facing it, out of time, or no longer exploring): then the frontier is given up."""
         yaw, until, goal = self.look
-        off = (yaw - pose[2] + 180.0) % 360.0 - 180.0
+        off = wrap_degrees(yaw - pose[2])
         if self.mode == "explore" and abs(off) > self.look_done_angle and tick < until:
             if abs(speed) > 0.3:
                 return Command(0.0, 1.5, 0.0, True)

@@ -175,8 +175,7 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
         for j in range(6):
             scratch[j, cell] = 0.0
     if shadows:
-        for i in range(pixels.size):
-            shadow[bins[i]] = np.inf
+        shadow[:] = np.inf
     return voters
 
 

@@ -365,12 +365,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("dataset", type=Path, nargs="?",
                         default=Path(__file__).resolve().parents[1].parent / "shared" / "udacity" / "test_dataset")
-    parser.add_argument("--shadow-margin", type=float, default=EvidenceGrid().shadow_margin,
-                        help="m beyond the nearest obstacle pixel of a bearing where pixels not "
-                             "navigable stop counting (EvidenceGrid's shadow_margin; inf: never)")
     args = parser.parse_args()
     truth = load_ground_truth(args.dataset.parent / "calibration_images" / "map_bw.png")
-    grid = EvidenceGrid(shadow_margin=args.shadow_margin)
+    grid = EvidenceGrid()
     frames = read_recording(args.dataset)
     for tick, (row, image) in enumerate(iter_recording_images(frames)):
         _, nav, obs, rock = perception.segment(image)
