@@ -137,7 +137,9 @@ class ExplorerAutopilot(RoverAutopilot):
     home whatever is left; ``home_by`` s by which it should be home (None, the default: no
     deadline; see "Home by a deadline"); ``replan_every`` ticks between replans; ``arrive`` m
     from the start that counts as home; ``approach_timeout`` s before a rock is given up for now (a rock seen
-    is tried again, from another side, while time remains: at most ``rock_attempts`` times);
+    is tried again, from another side, while time remains: at most ``rock_attempts`` times; a
+    rock is approached from its first sighting, since one at the edge of the view is often in
+    one frame only, but tried again only once seen twice);
     ``goal_timeout`` s without 1 m of progress along the path before a frontier is given up;
     ``look_angle`` deg (None, the default: off): a frontier reached with its unknown cells more
     than this off the nose is looked at (the rover turns in place towards them, for at most
@@ -767,7 +769,7 @@ class ExplorerAutopilot(RoverAutopilot):
         # Rocks first: the cheapest pending one that can be reached.
         if self.mode in ("explore", "approach"):
             best, best_cost, best_cell = None, math.inf, None
-            for rock in self.grid.rocks.pending():
+            for rock in self.grid.rocks.pending(min_sightings=1):
                 # The nearest reachable free cell, within 2.5 m, else within rock_reach m with a
                 # clear line to the rock (a rock in a nook: the path ends straight at it), else,
                 # once only the search is left, any within rock_reach m.
@@ -840,7 +842,8 @@ class ExplorerAutopilot(RoverAutopilot):
             # A rock seen is never given up while time remains: try it again (each approach
             # picks the side with the most room, see _rock_cell).
             retry = [r for r in self.grid.rocks.rocks
-                     if r.state == "abandoned" and r.attempts < self.rock_attempts]
+                     if r.state == "abandoned" and r.attempts < self.rock_attempts
+                     and r.sightings >= 2]
             if retry and self.rover.sample_count > 0 and self.sim_time < self.time_budget:
                 for r in retry:
                     r.state = "pending"

@@ -20,7 +20,11 @@ Speed. The target speed is the smallest of: ``max_speed``; a curvature limit
 ``sqrt(max_lateral_accel / |kappa|)``; a clearance limit (slow near walls); and a braking limit
 ``sqrt(2 * decel * d)`` for a stop ``d`` m ahead (the path's end or a sharp turn). Throttle and
 brake are a proportional law on the speed error: brake only when clearly too fast, never a
-negative throttle (which would also cap the forward speed at 2 m/s in the simulator).
+negative throttle (which would also cap the forward speed at 2 m/s in the simulator). The
+throttle goes up to ``throttle_max`` 3: Unity does not clamp it (each wheel's motor torque is
+25 N m times the throttle), so 3 gives ~2.7 m/s^2 from rest against ~0.87 at 1, and a rover
+that stops for every turn in place loses ~0.7 s to each start instead of ~2.3 s. The tyres hold
+it: 3 asks each wheel for ~500 N, about a quarter of its load (they slip above ~1 g).
 
 Frames: world x, y in metres, yaw in degrees CCW from +x; rover frame x forward, y left;
 steer in degrees, + = left.
@@ -94,8 +98,8 @@ class PurePursuit:
     wall_speed_gain: float = 2.0  # ... plus this per metre of clearance beyond 1 m
     turn_in_place_angle: float = 55.0  # deg
     turn_done_angle: float = 20.0  # deg: resume driving once the point is this close to the nose
-    throttle_max: float = 1.0
-    speed_gain: float = 0.6  # throttle per m/s of speed error
+    throttle_max: float = 3.0  # 1 before issue #16's acceleration (README "Accelerating harder")
+    speed_gain: float = 1.0  # throttle per m/s of speed error (0.6 then)
     brake_gain: float = 1.0  # brake per m/s of overspeed
     _index: int = 0
     _turning: bool = False

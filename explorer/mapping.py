@@ -147,7 +147,10 @@ class EvidenceGrid:
     """Navigable / obstacle / seen pixel counts per world cell, and the decisions they give.
 
     ``max_range``: m, pixels farther from the rover do not vote. ``max_tilt``: deg, the attitude
-    gate. ``nav_ratio``: share of the navigable votes among (navigable + obstacle) votes that makes
+    gate, and ``tilt_range``: m at 1 deg of tilt (see the module docstring; 4 and 12, from 2 and
+    6 before issue #16's harder acceleration, whose nose-down pitch of 3-4 deg on flat ground
+    the projection follows: on Udacity's real test_dataset 21.2 % mapped at 95.9 % fidelity
+    against 18.1 / 95.5 %). ``nav_ratio``: share of the navigable votes among (navigable + obstacle) votes that makes
     a cell navigable for planning; ``map_ratio`` (lower): the share that makes it navigable on
     the world map reported and scored (the sand at a wall foot is often half in the wall's
     shade; planning keeps the stricter rule, so paths keep their clearance). ``min_pixels``:
@@ -169,11 +172,11 @@ class EvidenceGrid:
     dark sand of the wall's foot, seen as obstacle by the colour threshold.
     """
 
-    def __init__(self, size: int = WORLD_SIZE, max_range: float = 10.0, max_tilt: float = 2.0,
+    def __init__(self, size: int = WORLD_SIZE, max_range: float = 10.0, max_tilt: float = 4.0,
                  nav_ratio: float = 0.4, min_pixels: float = 20.0, rock_range: float = 7.0,
                  map_ratio: float = 0.25,
                  rock_max_tilt: float = 2.0, rock_min_pixels: int = 3,
-                 tilt_range: float = 6.0, obstacle_range: float = 4.0,
+                 tilt_range: float = 12.0, obstacle_range: float = 4.0,
                  near_range: float = 7.0, close_range: float = 4.0, glimpse_pixels: float = 30.0,
                  half_min_pixels: float = 5.0, half_ratio: float = 0.15,
                  shadow_margin: float = 1.0, shadow_bin: float = 1.0,

@@ -62,6 +62,16 @@ def test_speed_after_2s_matches_log_band():
     assert 1.55 <= d.speed <= 1.75
 
 
+def test_throttle_is_not_clamped_below_the_tyre_grip():
+    """Unity's motor torque is 25 N m x throttle per wheel, unclamped: throttle 3 accelerates
+    three times as hard as 1 (the explorer's follower uses it), within the tyres' grip."""
+    one, three = open_floor(), open_floor()
+    drive(one, 1.0, 0.0, 0.0, 0.5)
+    drive(three, 3.0, 0.0, 0.0, 0.5)
+    assert three.speed / one.speed == pytest.approx(3.0, rel=0.05)
+    assert 2.4 <= three.speed / 0.5 <= 2.8
+
+
 def test_braking_stops_and_never_reverses():
     d = open_floor()
     d.x = 20.0

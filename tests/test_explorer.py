@@ -39,11 +39,14 @@ def _topdown_pixel(point: tuple[float, float], pitch: float = 0.0, roll: float =
     return int(round(q[1] / q[2])), int(round(q[0] / q[2]))
 
 
-@pytest.mark.parametrize("pitch, roll", [(0.0, 0.0), (1.0, 0.0), (-1.2, 0.0), (0.0, 1.5), (358.8, 0.7)])
+@pytest.mark.parametrize("pitch, roll", [(0.0, 0.0), (1.0, 0.0), (-1.2, 0.0), (0.0, 1.5), (358.8, 0.7),
+                                         (3.5, 0.0), (356.5, 1.0)])  # ... and hard acceleration's
 def test_ground_projection_puts_pixels_where_the_unity_camera_saw_them(pitch, roll):
     proj = ground.GroundProjection()
     for point in [(1.5, 0.0), (3.0, 1.0), (5.0, -2.0), (7.0, 2.5)]:
         row, col = _topdown_pixel(point, pitch, roll)
+        if abs(ground.wrap_degrees(pitch)) > 2.0 and not (0 <= row < perception.IMAGE_HEIGHT):
+            continue  # pitched 3.5 deg one way, 5 m and farther lie past the warp's horizon
         i = np.searchsorted(proj.pixels, row * perception.IMAGE_WIDTH + col)
         gx, gy, dist = proj.ground(pitch, roll)
         # one top-down pixel is 0.1 standard m, several true cm far away
@@ -190,6 +193,17 @@ def test_evidence_grid_rejects_tilted_frames():
     assert not grid.update((100.0, 100.0), 0.0, 0.0, 358.0, nav, obs, rock)
     assert grid.nav.sum() == 0 and grid.frames_rejected == 2
     assert grid.update((100.0, 100.0), 0.0, 359.5, 0.3, nav, obs, rock)
+
+
+def test_evidence_grid_maps_the_pitch_of_hard_acceleration():
+    """Throttle 3 from rest pitches the body 3-4 deg on flat ground (issue #16): those frames
+    vote, out to tilt_range / tilt m; 5 deg (a wall foot climbed) does not."""
+    grid = mapping.EvidenceGrid()
+    nav, obs, rock = _masks("nav")
+    assert grid.update((100.0, 100.0), 0.0, 3.5, 0.0, nav, obs, rock)
+    assert grid.navigable[100, 102]
+    assert not grid.update((100.0, 100.0), 0.0, 5.0, 0.0, nav, obs, rock)
+    assert grid.frames_rejected == 1
 
 
 def test_evidence_grid_range_gate_and_tilt_range():
@@ -367,6 +381,18 @@ def test_pure_pursuit_steers_towards_the_path_and_turns_in_place_when_behind():
     pp.reset()
     cmd = pp.command((0.0, 5.0, 180.0), 2.0, path)  # facing away at speed: brake first
     assert cmd.brake > 0 and cmd.throttle == 0
+
+
+def test_pure_pursuit_accelerates_with_more_than_throttle_1():
+    """Unity does not clamp the throttle: from rest on a long straight path the follower asks
+    for more than 1 (up to throttle_max), and nearly none once at its target speed."""
+    path = np.array([[x, 0.0] for x in np.arange(0, 40, 0.5)])
+    pp = PurePursuit()
+    start = pp.command((0.0, 0.0, 0.0), 0.0, path)
+    assert 1.0 < start.throttle <= pp.throttle_max and start.brake == 0
+    pp.reset()
+    cruising = pp.command((5.0, 0.0, 0.0), pp.max_speed, path)
+    assert cruising.throttle < 0.5 and cruising.brake == 0
 
 
 def test_pure_pursuit_brakes_before_the_end_of_the_path():
@@ -793,6 +819,25 @@ def test_a_rock_is_approached_only_while_its_trip_and_pickup_fit_before_home():
     pilot._decide(pilot.clock.tick, pose)
     assert pilot.mode == "home" and pilot.target_rock is None
     assert pilot.went_home_at < pilot.home_by - pilot.home_eta  # earlier than exploring
+
+
+def test_a_rock_seen_once_is_approached_but_not_retried_unless_seen_again():
+    """A rock at the edge of the view is often in one frame only (World.generate(6) with one
+    sample 7 m off the start's heading, throttle 3): it is approached at once; given up, it is
+    tried again only once a second sighting confirms it."""
+    pilot = _corridor_pilot(fps=30.0)
+    rock = pilot.grid.rocks.add(49.5, 11.5, 0, distance=6.9)  # 4 m ahead, seen once
+    assert rock.sightings == 1
+    pose = (45.5, 11.5, 0.0)
+    pilot._plan(5, pose)
+    assert pilot.mode == "approach" and pilot.target_rock is rock
+    rock.state, rock.attempts = "abandoned", 1
+    assert not [r for r in pilot.grid.rocks.rocks if r.state == "pending"]
+    pilot._plan(6, pose)
+    assert rock.state == "abandoned" and pilot.target_rock is not rock  # no retry
+    rock.sightings = 2
+    pilot._plan(7, pose)
+    assert rock.state == "pending"  # confirmed: tried again
 
 
 def test_without_a_deadline_the_trip_home_is_not_estimated():
