@@ -150,9 +150,9 @@ class EvidenceGrid:
     gate, and ``tilt_range``: m at 1 deg of tilt (see the module docstring; 4 and 12, from 2 and
     6 before issue #16's harder acceleration, whose nose-down pitch of 3-4 deg on flat ground
     the projection follows: on Udacity's real test_dataset 21.2 % mapped at 95.9 % fidelity
-    against 18.1 / 95.5 %). ``nav_ratio``: share of the navigable votes among (navigable + obstacle) votes that makes
-    a cell navigable for planning; ``map_ratio`` (lower): the share that makes it navigable on
-    the world map reported and scored (the sand at a wall foot is often half in the wall's
+    against 18.1 / 95.5 %). ``nav_ratio``: share of the navigable votes among (navigable +
+    obstacle) votes that makes a cell navigable for planning; ``map_ratio`` (lower): the share
+    that makes it navigable on the world map reported and scored (the sand at a wall foot is often half in the wall's
     shade; planning keeps the stricter rule, so paths keep their clearance). ``min_pixels``:
     votes needed before a cell is decided either way.
     ``rock_range``: m, rock pixels farther than this are not used. ``seen_near`` / ``seen_close``
