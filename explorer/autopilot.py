@@ -842,8 +842,7 @@ class ExplorerAutopilot(RoverAutopilot):
             # A rock seen is never given up while time remains: try it again (each approach
             # picks the side with the most room, see _rock_cell).
             retry = [r for r in self.grid.rocks.rocks
-                     if r.state == "abandoned" and r.attempts < self.rock_attempts
-                     and r.sightings >= 2]
+                     if r.state == "abandoned" and r.attempts < self.rock_attempts and r.confirmed]
             if retry and self.rover.sample_count > 0 and self.sim_time < self.time_budget:
                 for r in retry:
                     r.state = "pending"

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import ClassVar
 
 import numpy as np
 
@@ -87,6 +88,13 @@ class Rock:
     last_range: float = float("inf")  # its distance from the rover, m
     cell: tuple[int, int] | None = None  # (x, y) the current approach ends at
     approaches: list = dataclasses.field(default_factory=list)  # cells of approaches given up
+
+    CONFIRMED: ClassVar[int] = 2  # sightings that confirm a rock (one may be a glint)
+
+    @property
+    def confirmed(self) -> bool:
+        """Seen ``CONFIRMED`` times or more: on the world map, and tried again once given up."""
+        return self.sightings >= self.CONFIRMED
 
     def distance(self, x: float, y: float) -> float:
         return math.hypot(self.x - x, self.y - y)
@@ -134,7 +142,7 @@ class RockCatalog:
         best.last_xy, best.last_range = (x, y), distance
         return best
 
-    def pending(self, min_sightings: int = 2) -> list[Rock]:
+    def pending(self, min_sightings: int = Rock.CONFIRMED) -> list[Rock]:
         """Rocks seen at least ``min_sightings`` times and neither collected nor abandoned."""
         return [r for r in self.rocks if r.state == "pending" and r.sightings >= min_sightings]
 
@@ -152,9 +160,9 @@ class EvidenceGrid:
     the projection follows: on Udacity's real test_dataset 21.2 % mapped at 95.9 % fidelity
     against 18.1 / 95.5 %). ``nav_ratio``: share of the navigable votes among (navigable +
     obstacle) votes that makes a cell navigable for planning; ``map_ratio`` (lower): the share
-    that makes it navigable on the world map reported and scored (the sand at a wall foot is often half in the wall's
-    shade; planning keeps the stricter rule, so paths keep their clearance). ``min_pixels``:
-    votes needed before a cell is decided either way.
+    that makes it navigable on the world map reported and scored (the sand at a wall foot is
+    often half in the wall's shade; planning keeps the stricter rule, so paths keep their
+    clearance). ``min_pixels``: votes needed before a cell is decided either way.
     ``rock_range``: m, rock pixels farther than this are not used. ``seen_near`` / ``seen_close``
     count the pixels from within ``near_range`` / ``close_range`` m (what is known closely
     enough to stop exploring it / to have looked for samples there). ``glimpse_pixels``: a cell
@@ -351,7 +359,7 @@ class EvidenceGrid:
                        self.half_nav, self.half_obs, float(self.half_min_pixels),
                        float(self.half_ratio), worldmap)
         for rock in self.rocks.rocks:
-            if rock.sightings >= 2 and rock.state != "abandoned":
+            if rock.confirmed and rock.state != "abandoned":
                 cx = min(max(int(rock.x), 0), self.size - 1)
                 cy = min(max(int(rock.y), 0), self.size - 1)
                 worldmap[cy, cx, 1] = 255

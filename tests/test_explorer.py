@@ -43,16 +43,19 @@ def _topdown_pixel(point: tuple[float, float], pitch: float = 0.0, roll: float =
                                          (3.5, 0.0), (356.5, 1.0)])  # ... and hard acceleration's
 def test_ground_projection_puts_pixels_where_the_unity_camera_saw_them(pitch, roll):
     proj = ground.GroundProjection()
+    checked = 0
     for point in [(1.5, 0.0), (3.0, 1.0), (5.0, -2.0), (7.0, 2.5)]:
         row, col = _topdown_pixel(point, pitch, roll)
         if abs(ground.wrap_degrees(pitch)) > 2.0 and not (0 <= row < perception.IMAGE_HEIGHT):
             continue  # pitched 3.5 deg one way, 5 m and farther lie past the warp's horizon
+        checked += 1
         i = np.searchsorted(proj.pixels, row * perception.IMAGE_WIDTH + col)
         gx, gy, dist = proj.ground(pitch, roll)
         # one top-down pixel is 0.1 standard m, several true cm far away
         tol = 0.06 + 0.012 * point[0] ** 2
         assert abs(gx[i] - point[0]) < tol and abs(gy[i] - point[1]) < tol, (point, gx[i], gy[i])
         assert dist[i] == pytest.approx(math.hypot(point[0] - proj.camera_x, point[1]), abs=tol)
+    assert checked >= 2  # the near points are always in view
 
 
 def test_ground_projection_corrects_the_standard_warp():
