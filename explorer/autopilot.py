@@ -154,10 +154,14 @@ class ExplorerAutopilot(RoverAutopilot):
     side passages are looked into on the way (a sample may lie there), and the wall feet are
     searched once no frontier is left, after the frontiers of sand glimpsed in the shadow of
     obstacles (``EvidenceGrid.known(shadows=True)``: a passage behind boulders) with
-    ``stale_area`` m^2 unknown behind them. With every sample in, exploring goes in two rounds:
-    the first takes every cell seen from within ``near_range`` m for known; when its frontiers
-    run out, the second looks closer at glimpsed sand again, visiting only the frontiers that
-    pay for their trip.
+    ``stale_area`` m^2 unknown behind them, and after the pockets of sand glimpsed that no
+    frame showed in plain view from close (``_pocket_cells``, ``pocket_depth`` cells deep at
+    most, ``pocket_nav`` votes of sand: a notch between boulders at a wall foot, seen only
+    past their faces), each looked into from beside it (the rover turns in place towards it
+    on arrival, for at most ``look_seconds`` s). With every sample in, exploring goes in two
+    rounds: the first takes every cell seen from within ``near_range`` m for known; when its
+    frontiers run out, the second looks closer at glimpsed sand again, visiting only the
+    frontiers that pay for their trip.
 
     Stopping rule: with every sample in, exploring stops once the map has grown by less than
     ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
@@ -202,6 +206,8 @@ class ExplorerAutopilot(RoverAutopilot):
     behind_radius: float = 6.0
     rock_attempts: int = 6
     search_seen: float = 50.0
+    pocket_depth: int = 3
+    pocket_nav: float = 10.0
     rock_reach: float = 5.0
     home_by: float | None = None
     home_speed: float = 3.0
@@ -245,6 +251,10 @@ class ExplorerAutopilot(RoverAutopilot):
         self.close_looks_at: float | None = None  # s when the second round began (see the class)
         self.searching = False  # looking for missing samples along the wall feet
         self.searched = False  # a search was started at some point
+        # (the search goal beside a pocket, the point (x, y) m to look at from there) while one
+        # is searched (see _plan), else None
+        self._pocket_look: tuple[tuple[int, int], tuple[float, float]] | None = None
+        self.pocket_looks = 0  # pockets looked into
         self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
         self.go_home_reason: str | None = None
         self.went_home_at: float | None = None  # s
@@ -329,6 +339,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "home_path_m_at_leaving": None if self.home_path_m_at_leaving is None
             else round(self.home_path_m_at_leaving, 2),
             "searched": self.searched,
+            "pocket_looks": self.pocket_looks,
             "close_looks_at": None if self.close_looks_at is None else round(self.close_looks_at, 2),
             "rocks_seen": len(self.grid.rocks.rocks),
             "rocks_abandoned": sum(r.state == "abandoned" for r in self.grid.rocks.rocks),
@@ -500,10 +511,14 @@ class ExplorerAutopilot(RoverAutopilot):
                 self._goal_left, self.goal_since = left, tick
             reached = math.hypot(pose[0] - gx, pose[1] - gy) <= 1.5
             if reached or tick - self.goal_since > self.goal_timeout * self.fps:
-                yaw = self._look_yaw(self.goal, pose) if reached else None
+                yaw = self._pocket_yaw(self.goal, pose) if reached else None
+                if yaw is not None:  # a pocket beside the search goal: look into it
+                    self.pocket_looks += 1
+                elif reached:
+                    yaw = self._look_yaw(self.goal, pose)
+                    self.looks += yaw is not None
                 if yaw is not None:
                     self.look = (yaw, tick + int(self.look_seconds * self.fps), self.goal)
-                    self.looks += 1
                     self.path = None
                     return Command(0.0, 1.5, 0.0, True), False
                 self._exhaust(self.goal, 2.5)
@@ -838,6 +853,7 @@ class ExplorerAutopilot(RoverAutopilot):
             fronts = [f for f in fronts if self.pays(f)]
         if not fronts and self.rover.sample_count == 0 and self._look_closer(tick, pose):
             return
+        pocket, sand = False, None  # searching a pocket (below), its hidden sand
         if not fronts:
             # A rock seen is never given up while time remains: try it again (each approach
             # picks the side with the most room, see _rock_cell).
@@ -864,6 +880,23 @@ class ExplorerAutopilot(RoverAutopilot):
                                                        behind_radius=self.behind_radius,
                                                        window=grid.window)
                           if f.behind >= self.stale_area] if hidden.any() else []
+                # Next, pockets with sand glimpsed in them that no frame has shown in plain
+                # view from close (a notch between boulders at a wall foot, seen only past the
+                # boulders' faces): each is looked into from beside it (see _decide). Once
+                # chosen, a pocket's goal is kept till reached or given up: a glance in passing
+                # clears the sand glimpsed but rarely shows a sample at the pocket's back.
+                pocket = not fronts
+                if pocket and self._pocket_look is not None:
+                    (px, py), _ = self._pocket_look
+                    if not self.exhausted[py, px] and np.isfinite(costs[py, px]):
+                        self._set_path((px, py), tick)
+                        return
+                self._pocket_look = None
+                if pocket:
+                    beside, sand = self._pocket_cells(grid)
+                    fronts = frontier_clusters(beside, costs, pose=pose,
+                                               turn_weight=self.turn_weight, window=grid.window)
+                    pocket = bool(fronts)
                 if not fronts:
                     fronts = frontier_clusters(self._search_cells(grid) | cells, costs, pose=pose,
                                                turn_weight=self.turn_weight, window=grid.window)
@@ -891,6 +924,8 @@ class ExplorerAutopilot(RoverAutopilot):
                                                chosen.goal[1] - self.goal[1]) > 3.0:
                 self.goal_since, self._goal_left = tick, math.inf
         self._set_path(chosen.goal, tick)
+        if pocket:
+            self._pocket_look = (chosen.goal, self._pocket_point(chosen.goal, sand))
 
     def _look_closer(self, tick: int, pose) -> bool:
         """Start the second round of exploring, every sample in (see the class), and plan it;
@@ -947,6 +982,62 @@ class ExplorerAutopilot(RoverAutopilot):
             (self.grid.seen_close[w] < self.search_seen)
         out[w] = free & ndimage.binary_dilation(foot, structure=EIGHT) & ~self.exhausted[w]
         return out
+
+    def _pocket_cells(self, grid) -> tuple[np.ndarray, np.ndarray]:
+        """(free cells beside a pocket, the pockets' hidden sand), bool ``[y, x]``.
+
+        Hidden: a cell not free that no level frame has shown in plain view from within
+        ``EvidenceGrid.close_range`` m (``seen_clear`` under ``search_seen``: seen from close
+        only past an obstacle's face, if at all). Sand glimpsed: ``pocket_nav`` navigable votes
+        or more. A pocket is the group of cells not free, each hidden or with sand glimpsed,
+        reached from a free cell in at most ``pocket_depth`` steps through such cells, that
+        holds hidden sand: a sample there is hidden from every view the rover had (a notch
+        between boulders at a wall foot, seen past their faces; its mouth may have been seen
+        plainly). A wall's interior is no pocket: no sand is glimpsed there, and its foot, seen
+        in plain view without sand, seals it off. Cells given up (``exhausted``) are not beside
+        any pocket."""
+        beside = np.zeros(grid.free.shape, bool)
+        hidden_sand = np.zeros(grid.free.shape, bool)
+        if grid.window is None:  # nothing free
+            return beside, hidden_sand
+        k = self.pocket_depth + 1
+        rows, cols = grid.window
+        w = (slice(max(rows.start - k, 0), rows.stop + k), slice(max(cols.start - k, 0), cols.stop + k))
+        free = grid.free[w]
+        hidden = ~free & (self.grid.seen_clear[w] < self.search_seen)
+        sand = ~free & (self.grid.nav[w] >= self.pocket_nav)
+        reached = free
+        for _ in range(self.pocket_depth):
+            reached = reached | (ndimage.binary_dilation(reached, structure=EIGHT) & (hidden | sand))
+        found = reached & ~free
+        labels, _ = ndimage.label(found, structure=EIGHT)
+        held = np.unique(labels[found & hidden & sand])
+        found = np.isin(labels, held[held > 0])
+        hidden_sand[w] = found & hidden & sand
+        beside[w] = free & ndimage.binary_dilation(found, structure=EIGHT) & ~self.exhausted[w]
+        return beside, hidden_sand
+
+    @staticmethod
+    def _pocket_point(goal: tuple[int, int], sand: np.ndarray) -> tuple[float, float]:
+        """The point (x, y) m to look at from search goal ``goal`` (x, y) beside a pocket: the
+        mean of the pocket's hidden sand (``sand``, bool ``[y, x]``) within 4 m of the goal,
+        else its nearest cell's centre."""
+        ys, xs = np.nonzero(sand)
+        d = np.hypot(xs - goal[0], ys - goal[1])
+        near = d <= 4.0
+        if not near.any():
+            near = d == d.min()
+        return float(xs[near].mean()) + 0.5, float(ys[near].mean()) + 0.5
+
+    def _pocket_yaw(self, goal: tuple[int, int], pose) -> float | None:
+        """The yaw (deg) to face to look into the pocket beside search goal ``goal`` (x, y)
+        just reached (``_pocket_look``); None when that goal is no pocket's, or the pocket is
+        within ``look_done_angle`` of the nose already."""
+        if self._pocket_look is None or self._pocket_look[0] != goal:
+            return None
+        tx, ty = self._pocket_look[1]
+        yaw = math.degrees(math.atan2(ty - pose[1], tx - pose[0]))
+        return yaw if abs(wrap_degrees(yaw - pose[2])) > self.look_done_angle else None
 
     def _has_frontier(self, cells: np.ndarray, window: tuple[slice, slice] | None = None) -> bool:
         """Whether ``cells`` hold a frontier cluster worth a trip (``min_frontier`` cells or

@@ -80,7 +80,7 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
               near_range, close_range, obstacle_range,
               seen, seen_near, seen_close, nav_votes, obs_votes, scratch, touched,
               half_nav, half_obs, half_scratch, half_touched, bins, shadow, shadow_margin,
-              obs_shadowed):
+              obs_shadowed, seen_clear):
     """One frame's votes into the evidence grid, in place (``EvidenceGrid.update``).
 
     Ground points ``gx``, ``gy`` (m, rover frame, x forward, y left), ``dist`` (m from the
@@ -93,7 +93,7 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
     ``obs_votes`` + min(1, (obstacle_range / max(dist, 1e-3))^2).
 
     As NumPy's ``grid += np.bincount(cells, weights, minlength)``: each cell's votes of the
-    frame are summed in float64 in pixel order (``scratch``, (6, size * size) float64, all
+    frame are summed in float64 in pixel order (``scratch``, (7, size * size) float64, all
     zero, left zero), then added once to the float32 grids (``float32(float64(grid) +
     sum)``). ``touched`` (int64, at least ``pixels.size`` long) is working space. The grids
     are (size, size) float32 ``[y, x]``. Returns the number of voting pixels.
@@ -109,7 +109,11 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
     that obstacle's shadow: the flat-ground projection puts the obstacle's face on ground it
     hides (a wall's interior, or a passage behind a boulder). Its weight goes to
     ``obs_shadowed`` too (a (size, size) float32 grid, summed like the others; scratch row 5).
-    ``shadow_margin`` ``inf``: no shadows.
+    A pixel of any class within ``close_range`` m and not in a shadow (no farther than
+    ``shadow_margin`` m beyond the nearest obstacle pixel of its bin) adds +1 to
+    ``seen_clear`` (scratch row 6): its cell was in plain view from close, not behind an
+    obstacle's face. ``shadow_margin`` ``inf``: no shadows (``seen_clear`` counts as
+    ``seen_close``).
     """
     shadows = shadow_margin < np.inf
     if shadows:
@@ -143,6 +147,8 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
             scratch[1, cell] += 1.0
         if d <= close_range:
             scratch[2, cell] += 1.0
+            if not (shadows and d > shadow[bins[i]] + shadow_margin):
+                scratch[6, cell] += 1.0
         p = pixels[i]
         if nav[p] != 0:
             scratch[3, cell] += 1.0
@@ -172,7 +178,8 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
         nav_votes[cy, cx] = np.float32(np.float64(nav_votes[cy, cx]) + scratch[3, cell])
         obs_votes[cy, cx] = np.float32(np.float64(obs_votes[cy, cx]) + scratch[4, cell])
         obs_shadowed[cy, cx] = np.float32(np.float64(obs_shadowed[cy, cx]) + scratch[5, cell])
-        for j in range(6):
+        seen_clear[cy, cx] = np.float32(np.float64(seen_clear[cy, cx]) + scratch[6, cell])
+        for j in range(7):
             scratch[j, cell] = 0.0
     if shadows:
         shadow[:] = np.inf

@@ -172,6 +172,8 @@ class EvidenceGrid:
     ``obs_shadowed``: the part of ``obs`` from obstacle pixels more than ``shadow_margin`` m
     beyond the nearest obstacle pixel of their bearing (``shadow_bin`` deg bins) in their
     frame: in its shadow, so the flat-ground projection put its face there (``known``).
+    ``seen_clear``: the pixels from within ``close_range`` m not in such a shadow (the cell in
+    plain view from close: a sample there would have been seen; the wall-feet search).
 
     ``half_nav`` / ``half_obs`` hold the same votes per half-metre sub-cell ((2 size, 2 size),
     ``[y, x]``), for the world map only: a cell is navigable there too when two of its four
@@ -217,6 +219,7 @@ class EvidenceGrid:
         self.seen_near = np.zeros((size, size), np.float32)
         self.seen_close = np.zeros((size, size), np.float32)
         self.obs_shadowed = np.zeros((size, size), np.float32)
+        self.seen_clear = np.zeros((size, size), np.float32)
         self.half_nav = np.zeros((2 * size, 2 * size), np.float32)
         self.half_obs = np.zeros((2 * size, 2 * size), np.float32)
         self.rocks = RockCatalog()
@@ -226,7 +229,7 @@ class EvidenceGrid:
         self._navigable_loose: np.ndarray | None = None
         self._obstacle: np.ndarray | None = None
         # working space of ``add_votes``: a frame's per-cell sums (left zero) and touched cells
-        self._scratch = np.zeros((6, size * size))
+        self._scratch = np.zeros((7, size * size))
         self._touched = np.empty(len(self.projection.pixels), np.int64)
         self._half_scratch = np.zeros((3, 4 * size * size))
         self._half_touched = np.empty(len(self.projection.pixels), np.int64)
@@ -264,7 +267,7 @@ class EvidenceGrid:
                   self.seen, self.seen_near, self.seen_close, self.nav, self.obs,
                   self._scratch, self._touched,
                   self.half_nav, self.half_obs, self._half_scratch, self._half_touched,
-                  *self._shadow_bins(gx, gy), self.obs_shadowed)
+                  *self._shadow_bins(gx, gy), self.obs_shadowed, self.seen_clear)
         self.frames_used += 1
         self._navigable = self._navigable_loose = self._obstacle = None
         return True

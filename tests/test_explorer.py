@@ -688,6 +688,49 @@ def test_the_search_goes_first_to_sand_glimpsed_in_a_shadow_with_ground_unseen_b
     assert nook.searching and nook.goal[0] <= 6  # the west wall foot
 
 
+def test_the_search_looks_into_a_pocket_of_sand_no_frame_showed_in_plain_view():
+    """generate(1013), seeds 0, 5 and 7 (issue #16): a sample lost in a notch between two
+    boulders at a wall foot, its cells seen from close only from the sides, past the boulders'
+    faces (``seen_clear`` 0 there, ``seen_close`` thousands), so the wall-feet search passed
+    it by. The search goes to the free cell beside such a pocket of glimpsed sand, before any
+    wall foot, and on arrival turns to look into it. No sand glimpsed there (a boulder's
+    interior), or the pocket sealed off by a foot seen in plain view (a wall's interior), and
+    the search has nothing to look into: home."""
+    def room(sand: float = 30.0, sealed: bool = False) -> ExplorerAutopilot:
+        pilot = _pilot(fps=10.0)
+        pilot.rover.sample_count = 1
+        g = pilot.grid
+        g.nav[5:16, 5:16] = 1000  # a fully known room
+        g.seen_near[:, :] = g.seen_close[:, :] = g.seen_clear[:, :] = 1000
+        g.obs[9:12, 16:19] = 3000  # east of it, the notch: obstacle votes, from shadows
+        g.obs_shadowed[9:12, 16:19] = 2900
+        g.seen_clear[9:12, 16 + sealed:19] = 0  # seen from close, never in plain view
+        g.nav[10, 17] = sand  # sand glimpsed at its back
+        g._navigable = g._navigable_loose = g._obstacle = None
+        return pilot
+
+    pilot = room()
+    pilot._plan(5, (7.5, 10.5, 90.0))
+    assert pilot.mode == "explore" and pilot.searching and pilot.path is not None
+    assert pilot.goal[0] >= 14 and 8 <= pilot.goal[1] <= 12  # beside the notch
+    assert pilot._pocket_look[0] == pilot.goal
+    assert pilot._pocket_look[1] == (17.5, 10.5)  # the sand glimpsed at the notch's back
+    goal = pilot.goal
+    pilot.grid.seen_clear[10, 17] = 1000  # glanced at on the way: the goal is kept
+    pilot._plan(6, (12.5, 10.5, 0.0))
+    assert pilot.goal == goal and pilot.searching
+    gx, gy = pilot.goal
+    pilot.goal_since, pilot.last_plan = 5, 10 ** 9  # no replanning here
+    pilot._decide(6, (gx + 0.5, gy + 0.5, 90.0))  # arrived heading north, the notch east
+    assert pilot.look is not None and pilot.pocket_looks == 1
+    assert abs(ground.wrap_degrees(pilot.look[0])) < 45.0  # to look east, into the notch
+    assert pilot.summary()["pocket_looks"] == 1
+    for bare in (room(sand=0.0), room(sealed=True)):
+        bare._plan(5, (7.5, 10.5, 90.0))
+        assert not bare._pocket_cells(bare._grid_costs)[1].any()
+        assert bare.mode == "home" and bare.go_home_reason == "no frontier left, searched"
+
+
 def test_no_way_home_clears_the_blocked_marks_then_gets_as_close_as_the_map_allows():
     pilot = _pilot()
     pilot.start_pose = (30.5, 10.5, 0.0)

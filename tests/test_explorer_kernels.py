@@ -52,6 +52,8 @@ def reference_votes(grid: mapping.EvidenceGrid, x, y, c, s, reach, gx, gy, dist,
     grid.seen += np.bincount(cells, minlength=n).reshape(shape)
     grid.seen_near += np.bincount(cells[near], minlength=n).reshape(shape)
     grid.seen_close += np.bincount(cells[d <= grid.close_range], minlength=n).reshape(shape)
+    grid.seen_clear += np.bincount(cells[(d <= grid.close_range) & ~shaded],
+                                   minlength=n).reshape(shape)
     nav_px = nav.ravel()[pixels].astype(bool)
     obs_px = obstacles.ravel()[pixels].astype(bool)
     obs_weight = np.minimum(1.0, (grid.obstacle_range / np.maximum(d[obs_px], 1e-3)) ** 2)
@@ -143,7 +145,7 @@ def test_update_votes_equal_numpy_over_frames(density, shadow_margin):
         reach = min(ref.max_range, ref.tilt_range / tilt if tilt > 0 else math.inf)
         c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
         reference_votes(ref, pos[0], pos[1], c, s, reach, gx, gy, dist, nav, obs)
-        for name in ("seen", "seen_near", "seen_close", "nav", "obs", "obs_shadowed", "half_nav",
+        for name in ("seen", "seen_near", "seen_close", "seen_clear", "nav", "obs", "obs_shadowed", "half_nav",
                      "half_obs"):
             np.testing.assert_array_equal(getattr(grid, name), getattr(ref, name), err_msg=name)
     assert not grid._scratch.any() and not grid._half_scratch.any()
@@ -152,8 +154,10 @@ def test_update_votes_equal_numpy_over_frames(density, shadow_margin):
         assert np.isposinf(space).all()
         if 0 < density < 1:  # (at density 1 every pixel is navigable: no obstacle pixels)
             assert 0 < grid.obs_shadowed.sum() < grid.obs.sum()
+            assert 0 < grid.seen_clear.sum() < grid.seen_close.sum()
     else:
         assert not grid.obs_shadowed.any()
+        np.testing.assert_array_equal(grid.seen_clear, grid.seen_close)
     if density:  # every navigable vote in one of the cell's four sub-cells
         np.testing.assert_allclose(grid.half_nav.reshape(WORLD_SIZE, 2, WORLD_SIZE, 2).sum(axis=(1, 3)),
                                    grid.nav)
@@ -169,7 +173,7 @@ def test_update_votes_with_the_standard_projection_and_bool_masks():
         gx, gy, dist = ref.projection.ground()
         c, s = math.cos(math.radians(40.0 * k)), math.sin(math.radians(40.0 * k))
         reference_votes(ref, 60.0 + k, 70.0, c, s, ref.max_range, gx, gy, dist, nav, obs)
-    for name in ("seen", "seen_near", "seen_close", "nav", "obs", "obs_shadowed", "half_nav",
+    for name in ("seen", "seen_near", "seen_close", "seen_clear", "nav", "obs", "obs_shadowed", "half_nav",
                  "half_obs"):
         np.testing.assert_array_equal(getattr(grid, name), getattr(ref, name), err_msg=name)
     assert grid.obs_shadowed.any()
