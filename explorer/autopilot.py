@@ -1002,13 +1002,14 @@ class ExplorerAutopilot(RoverAutopilot):
             return beside, hidden_sand
         k = self.pocket_depth + 1
         rows, cols = grid.window
-        w = (slice(max(rows.start - k, 0), rows.stop + k), slice(max(cols.start - k, 0), cols.stop + k))
+        w = (slice(max(rows.start - k, 0), rows.stop + k),
+             slice(max(cols.start - k, 0), cols.stop + k))
         free = grid.free[w]
         hidden = ~free & (self.grid.seen_clear[w] < self.search_seen)
         sand = ~free & (self.grid.nav[w] >= self.pocket_nav)
-        reached = free
+        reached, through = free, hidden | sand
         for _ in range(self.pocket_depth):
-            reached = reached | (ndimage.binary_dilation(reached, structure=EIGHT) & (hidden | sand))
+            reached = reached | (ndimage.binary_dilation(reached, structure=EIGHT) & through)
         found = reached & ~free
         labels, _ = ndimage.label(found, structure=EIGHT)
         held = np.unique(labels[found & hidden & sand])

@@ -145,8 +145,8 @@ def test_update_votes_equal_numpy_over_frames(density, shadow_margin):
         reach = min(ref.max_range, ref.tilt_range / tilt if tilt > 0 else math.inf)
         c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
         reference_votes(ref, pos[0], pos[1], c, s, reach, gx, gy, dist, nav, obs)
-        for name in ("seen", "seen_near", "seen_close", "seen_clear", "nav", "obs", "obs_shadowed", "half_nav",
-                     "half_obs"):
+        for name in ("seen", "seen_near", "seen_close", "seen_clear", "nav", "obs", "obs_shadowed",
+                     "half_nav", "half_obs"):
             np.testing.assert_array_equal(getattr(grid, name), getattr(ref, name), err_msg=name)
     assert not grid._scratch.any() and not grid._half_scratch.any()
     if shadow_margin < math.inf:  # the shadows' working space left as it was
@@ -173,8 +173,8 @@ def test_update_votes_with_the_standard_projection_and_bool_masks():
         gx, gy, dist = ref.projection.ground()
         c, s = math.cos(math.radians(40.0 * k)), math.sin(math.radians(40.0 * k))
         reference_votes(ref, 60.0 + k, 70.0, c, s, ref.max_range, gx, gy, dist, nav, obs)
-    for name in ("seen", "seen_near", "seen_close", "seen_clear", "nav", "obs", "obs_shadowed", "half_nav",
-                 "half_obs"):
+    for name in ("seen", "seen_near", "seen_close", "seen_clear", "nav", "obs", "obs_shadowed",
+                 "half_nav", "half_obs"):
         np.testing.assert_array_equal(getattr(grid, name), getattr(ref, name), err_msg=name)
     assert grid.obs_shadowed.any()
 
