@@ -173,7 +173,7 @@ class EvidenceGrid:
     beyond the nearest obstacle pixel of their bearing (``shadow_bin`` deg bins) in their
     frame: in its shadow, so the flat-ground projection put its face there (``known``).
     ``seen_clear``: the pixels from within ``close_range`` m not in such a shadow (the cell in
-    plain view from close: a sample there would have been seen; the wall-feet search).
+    plain view from close: a sample there would have been seen; the search's pockets).
 
     ``half_nav`` / ``half_obs`` hold the same votes per half-metre sub-cell ((2 size, 2 size),
     ``[y, x]``), for the world map only: a cell is navigable there too when two of its four
