@@ -885,14 +885,14 @@ class ExplorerAutopilot(RoverAutopilot):
                 # boulders' faces): each is looked into from beside it (see _decide). Once
                 # chosen, a pocket's goal is kept till reached or given up: a glance in passing
                 # clears the sand glimpsed but rarely shows a sample at the pocket's back.
-                pocket = not fronts
-                if pocket and self._pocket_look is not None:
-                    (px, py), _ = self._pocket_look
+                kept, self._pocket_look = self._pocket_look, None
+                if not fronts and kept is not None:
+                    (px, py), _ = kept
                     if not self.exhausted[py, px] and np.isfinite(costs[py, px]):
+                        self._pocket_look = kept
                         self._set_path((px, py), tick)
                         return
-                self._pocket_look = None
-                if pocket:
+                if not fronts:
                     beside, sand = self._pocket_cells(grid)
                     fronts = frontier_clusters(beside, costs, pose=pose,
                                                turn_weight=self.turn_weight, window=grid.window)

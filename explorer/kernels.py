@@ -145,9 +145,10 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
         half_scratch[0, half] += 1.0
         if d <= near_range:
             scratch[1, cell] += 1.0
+        shaded = shadows and d > shadow[bins[i]] + shadow_margin
         if d <= close_range:
             scratch[2, cell] += 1.0
-            if not (shadows and d > shadow[bins[i]] + shadow_margin):
+            if not shaded:
                 scratch[6, cell] += 1.0
         p = pixels[i]
         if nav[p] != 0:
@@ -158,7 +159,7 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
             w = min(1.0, q * q)
             scratch[4, cell] += w
             half_scratch[2, half] += w
-            if shadows and d > shadow[bins[i]] + shadow_margin:
+            if shaded:
                 scratch[5, cell] += w
     for k in range(n_half):
         half = half_touched[k]
