@@ -203,7 +203,7 @@ class ExplorerAutopilot(RoverAutopilot):
     stale_gain: float = 0.01
     stale_area: int = 25
     area_per_metre: float = 0.1
-    behind_radius: float = 6.0
+    behind_radius: float = 10.0  # m; 6 m missed a region 6 m down a 2 m passage (generate(3301), seed 4)
     rock_attempts: int = 6
     search_seen: float = 50.0
     pocket_depth: int = 3

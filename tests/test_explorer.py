@@ -1027,6 +1027,32 @@ def test_a_region_behind_a_small_frontier_keeps_the_rover_exploring():
     assert pilot.mode == "home"  # a 2-cell frontier with a pocket behind it: not worth a trip
 
 
+def test_a_region_at_the_end_of_a_narrow_passage_counts_behind_its_mouth():
+    """generate(3301), seed 4: a 389 m^2 region lay 6 m down a 2 m passage whose mouth was the
+    only frontier left; the area behind the mouth, flooded 6 m, was the passage's own cells, so
+    the mouth never paid and the rover went home at 84.6 % mapped. The flood must reach past
+    such a passage (and still tell a dead-end passage from one with a region at its end)."""
+    def world(region: bool) -> ExplorerAutopilot:
+        pilot = _pilot(stale_area=25)
+        pilot.rover.sample_count = 0
+        g = pilot.grid
+        g.nav[5:16, 5:14] = 1000  # a known room
+        g.nav[10:12, 14] = 1000  # its 2-cell exit east
+        g.seen_near[:, :] = 1000  # everything else seen: wall
+        g.seen_near[10:12, 15:21] = 0  # a 2 m passage, 6 m long, never seen
+        if region:
+            g.seen_near[2:30, 21:40] = 0  # ... opening onto a large unseen region
+        g._navigable = g._navigable_loose = g._obstacle = None
+        return pilot
+
+    deep = world(region=True)
+    deep._plan(5, (10.5, 10.5, 0.0))
+    assert deep.mode == "explore" and deep.goal is not None and deep.goal[0] == 14
+    dead_end = world(region=False)
+    dead_end._plan(5, (10.5, 10.5, 0.0))
+    assert dead_end.mode == "home"  # 12 m^2 of passage alone: not worth a trip
+
+
 def test_a_long_trip_to_a_frontier_is_not_given_up_while_it_makes_progress():
     """The frontier timeout counts time without progress along the path, not time since the
     goal was chosen (issue #16: a 60 s trip to a corridor mouth was given up at 40 s)."""
