@@ -260,6 +260,10 @@ class ExplorerAutopilot(RoverAutopilot):
         self.went_home_at: float | None = None  # s
         self.home_path_m: float | None = None  # m, behind home_eta (the latest estimate)
         self._home_cell: tuple[int, int] | None = None  # (x, y) the path home ends at
+        # cells the rover's position has been in (bool [y, x]): passable in fact, whatever the
+        # map says; the way home plans through them once the map alone has none (see _plan)
+        self.trail = np.zeros((self.grid.size, self.grid.size), bool)
+        self.home_on_trail = False
         self._home_bound = False  # home_path_m is the path's cost, not its length
         self.home_path_m_at_leaving: float | None = None
         self._rock_eta = 0.0  # s to the rock approached, from the latest plan
@@ -345,6 +349,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "rocks_abandoned": sum(r.state == "abandoned" for r in self.grid.rocks.rocks),
             "recoveries": self.recoveries,
             "loose_plans": self.loose_plans,
+            "home_on_trail": self.home_on_trail,
             "frontier_looks": self.looks,
             "recovery_steps": dict(collections.Counter(self.recovery.history)),
             "plans": self.plans,
@@ -385,6 +390,9 @@ class ExplorerAutopilot(RoverAutopilot):
         tick = self.clock.tick
         if self.start_pose is None:
             self.start_pose = pose
+        cx, cy = int(pose[0]), int(pose[1])
+        if 0 <= cy < self.trail.shape[0] and 0 <= cx < self.trail.shape[1]:
+            self.trail[cy, cx] = True
         if new_frame:
             _, nav, obstacles, rock = frame.segmentation
             if self.insets:  # the vision inset (obstacles red, rock green, navigable blue)
@@ -748,6 +756,8 @@ class ExplorerAutopilot(RoverAutopilot):
         blocked = self.blocked_until > tick
         loose = tick < self.loose_until  # see the fallback below: no frontier reachable
         navigable = (self.grid.navigable_loose if loose else self.grid.navigable).copy()
+        if self.home_on_trail and self.mode == "home":
+            navigable |= self.trail
         # The rover's own cell and its neighbours (under and beside it, never in the camera's
         # view) are passable unless decided obstacle.
         y0, y1, x0, x1 = max(ry - 1, 0), ry + 2, max(rx - 1, 0), rx + 2
@@ -772,6 +782,15 @@ class ExplorerAutopilot(RoverAutopilot):
             if goal is None and blocked.any():
                 # No way home: the cells marked blocked while getting unstuck may seal it off.
                 self.blocked_until[:] = -1
+                self._plan(tick, pose)
+                return
+            if goal is None and not self.home_on_trail:
+                # Still none: the rover is where the map has no way out (a rock's nook reached
+                # straight past cells decided obstacle, generate(6120), seed 1). The way it came
+                # is a way back: plan home through the cells it has driven through too.
+                log.info("%s: no way home on the map at %.1f s: planning through the cells "
+                         "driven through", self.name, self.sim_time)
+                self.home_on_trail = True
                 self._plan(tick, pose)
                 return
             if goal is None:  # as close to the start as the map allows, then straight on

@@ -745,6 +745,45 @@ def test_no_way_home_clears_the_blocked_marks_then_gets_as_close_as_the_map_allo
     assert np.allclose(pilot.path[-1], pilot.start_pose[:2])  # and then straight on
 
 
+def test_no_way_home_on_the_map_goes_back_the_way_the_rover_came():
+    """generate(6120), seed 1: the last sample lay in a nook the rover reached straight past
+    cells decided obstacle; from there the map had no way home, and driving straight at the
+    start ran it into the wall for the 200 s left. The cells it drove through are a way back."""
+    def nook(trail: bool) -> ExplorerAutopilot:
+        pilot = _pilot()
+        g = pilot.grid
+        g.nav[5:16, 5:16] = 1000  # a room with the start (10.5, 10.5) in it
+        g.nav[8:13, 25:29] = 1000  # a nook 10 m east, walled off on the map
+        g.seen_near[:, :] = 1000
+        g.obs[:, 16:25] = 1000  # between them: decided obstacle
+        g._navigable = g._navigable_loose = g._obstacle = None
+        if trail:  # the rover drove in along row 10
+            pilot.trail[10, 10:27] = True
+        pilot.mode = "home"
+        pilot._plan(5, (26.5, 10.5, 180.0))
+        return pilot
+
+    came = nook(trail=True)
+    assert came.home_on_trail and came.path is not None
+    assert np.allclose(came.path[-1], (10.5, 10.5))  # a path to the start itself...
+    assert (np.abs(came.path[:, 1] - 10.5) < 1.0).all()  # ... back along the way in
+    lost = nook(trail=False)  # no trail: as close as the map allows, then straight on
+    assert lost.goal == (25, 10)
+
+
+def test_the_trail_is_the_cells_the_rover_has_been_in():
+    from autopilots import Frame
+
+    pilot = _pilot()
+    pilot.rover.pitch, pilot.rover.roll = 0.0, 0.0
+    img = np.zeros((160, 320, 3), np.uint8)
+    frame = Frame(("", img, b""), perception.segment(img))
+    for x in (10.5, 11.2, 12.1):
+        pilot.rover.pos = (x, 20.7)
+        pilot.drive(None, frame)
+    assert {(int(x), int(y)) for y, x in zip(*np.nonzero(pilot.trail))} == {(10, 20), (11, 20), (12, 20)}
+
+
 def test_a_rover_walled_in_on_its_map_frees_the_cells_around_it():
     pilot = _pilot()
     pilot.start_pose = (10.5, 10.5, 0.0)
