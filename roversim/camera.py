@@ -245,7 +245,7 @@ class Renderer:
         floor outlines grown by FLOOR_GROW -- the real floor reaches up to 0.8 m into black map
         cells: 13 % of the logged test_dataset poses are there -- and around the spawn points,
         bilinear heights faded in over FOOT_RAMP), slight crags; wall shading (Lambert, fixed
-        sun) and the sand fringe."""
+        sun) and the sand fringe at wall feet (not around boulders)."""
         F = self.FINE
         s = self.world.SIZE * F
         self._fw = s
@@ -270,8 +270,15 @@ class Renderer:
         albedo = np.exp(self.ROCK_ALBEDO * albedo / albedo.std())
         shade = albedo * (self.ROCK_AMBIENT + (1 - self.ROCK_AMBIENT) * lam ** self.ROCK_LAMBERT_EXP) * (self.ROCK_GAIN / self._TEX_ONE)
         self._shade = np.where(nav, -1.0, shade).astype(np.float32).ravel()  # < 0 marks the floor
-        # sand fringe next to walls (sampled bilinearly: smooth near the rover)
-        d_wall = edt(nav) / F
+        # sand fringe next to walls, not boulders (sampled bilinearly: smooth near the rover).
+        # It is the shade of Unity's wall feet, terrain sloping up; its obstacle rocks stand on
+        # flat sand. Real recordings passing Udacity's boulders from within 4 m (fluke777,
+        # AaronWzh, tzyhpcom: 39 cells beside one) show that sand as sand (median share of
+        # navigable votes per cell 0.75-0.94); with the fringe around boulders too, the frames
+        # rendered at their poses gave 0.44-0.50 (README, "The renderer's fidelity").
+        rocks = cv2.resize(self.world.boulders.astype(np.uint8), (s, s),
+                           interpolation=cv2.INTER_NEAREST) > 0
+        d_wall = edt(nav | rocks) / F
         fringe = 1.0 - self.FRINGE_DEPTH * np.exp(-np.maximum(d_wall - 0.5 / F, 0.0) / self.FRINGE_WIDTH)
         # stored at 0.25 m (bilinear keeps it smooth; 1/4 of the memory of the fine grid)
         self._fringe_scale = 4

@@ -116,6 +116,26 @@ def test_wall_foot_row_matches_pinhole(distance: float) -> None:
     assert not is_ground(img[:10]).any()
 
 
+def test_sand_is_darkened_at_a_wall_foot_not_beside_a_boulder() -> None:
+    """The fringe is the shade of Unity's wall feet; its obstacle rocks stand on plain sand
+    (real recordings that pass Udacity's boulders show the sand beside them as sand)."""
+    wall = wall_world(120)
+    nav = wall.nav.copy()
+    boulders = np.zeros_like(nav)
+    boulders[98:103, 100:102] = True  # a 2 m x 5 m rock, its face at x = 100, 1.5 m high
+    nav &= ~boulders
+    height = np.where(boulders, 1.5, wall.height).astype(np.float32)
+    rock_world = World(nav, height, wall.spawn_points, wall.start_pos, 0.0, boulders)
+    col = 160  # straight ahead
+    for world, foot_x, darkened in ((wall, 120 + Renderer.FLOOR_GROW, True),
+                                    (rock_world, 100.0, False)):
+        img = Renderer(world).render(foot_x - 2.0 - UNITY.cam_forward_m, 100.5, 0.0)
+        # the rows of the sand 0.1-0.3 m in front of the foot (2 m from the camera)
+        rows = [int(UNITY.cy + UNITY.focal_px * UNITY.cam_height_m / d) for d in (1.72, 1.8, 1.88)]
+        ground = is_ground(img[rows, col])
+        assert (not ground.any()) if darkened else ground.all(), (world.name, rows, img[rows, col])
+
+
 def test_nothing_above_the_horizon_is_ground(flat_renderer: Renderer) -> None:
     for yaw in (0.0, 77.0, 200.0):
         img = flat_renderer.render(100.0, 100.0, yaw)
