@@ -227,7 +227,7 @@ class Renderer:
         nav, d_floor = world.fine_floor(F, cls.OUTLINE_SMOOTH, cls.FLOOR_GROW, cls.SPAWN_CLEAR,
                                         cls.SPAWN_TURN_ROOM, cls.WALL_CORE)
         h = cv2.resize(world.height, (s, s), interpolation=cv2.INTER_LINEAR)
-        rocks = cv2.resize(world.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
+        rocks = world.fine_boulders(F)
         ramp = np.clip((d_floor - cls.FLOOR_GROW) / cls.FOOT_RAMP, 0.0, 1.0)
         # The core the growth left in a thin wall (World.fine_floor's wall_core) lies within
         # FLOOR_GROW of the old floor: it rises from the new floor edge instead, to full height at
@@ -276,9 +276,7 @@ class Renderer:
         # AaronWzh, tzyhpcom: 39 cells beside one) show that sand as sand (median share of
         # navigable votes per cell 0.75-0.94); with the fringe around boulders too, the frames
         # rendered at their poses gave 0.44-0.50 (README, "The renderer's fidelity").
-        rocks = cv2.resize(self.world.boulders.astype(np.uint8), (s, s),
-                           interpolation=cv2.INTER_NEAREST) > 0
-        d_wall = edt(nav | rocks) / F
+        d_wall = edt(nav | self.world.fine_boulders(F)) / F
         fringe = 1.0 - self.FRINGE_DEPTH * np.exp(-np.maximum(d_wall - 0.5 / F, 0.0) / self.FRINGE_WIDTH)
         # stored at 0.25 m (bilinear keeps it smooth; 1/4 of the memory of the fine grid)
         self._fringe_scale = 4

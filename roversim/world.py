@@ -154,6 +154,15 @@ class World:
         return bool(self.nav[int(y), int(x)])
 
     @functools.lru_cache(maxsize=4)
+    def fine_boulders(self, fine: int) -> np.ndarray:
+        """``boulders`` at ``fine`` cells per metre (bool, each 1 m cell a ``fine`` x ``fine``
+        block). Cached; read-only."""
+        s = self.SIZE * fine
+        rocks = cv2.resize(self.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
+        rocks.setflags(write=False)
+        return rocks
+
+    @functools.lru_cache(maxsize=4)
     def fine_floor(self, fine: int, smooth: float, grow: float, spawn_clear: float,
                    turn_room: float = 0.0, wall_core: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The floor as the rover meets it, at ``fine`` cells per metre: (floor, d_floor).
@@ -178,7 +187,7 @@ class World:
         nav = cv2.resize(self.nav.astype(np.float32), (s, s), interpolation=cv2.INTER_NEAREST)
         nav = cv2.GaussianBlur(nav, (0, 0), smooth * fine) > 0.5
         d_floor = edt(~nav) / fine
-        rocks = cv2.resize(self.boulders.astype(np.uint8), (s, s), interpolation=cv2.INTER_NEAREST) > 0
+        rocks = self.fine_boulders(fine)
         grown = d_floor <= grow
         if wall_core > 0:
             # Keep the middle of every black region the growth would eat: its skeleton, where
