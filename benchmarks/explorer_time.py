@@ -18,6 +18,13 @@ frame's 1/fps s):
   with full steer, or the brake before it), then the rover's speed: ``< 0.3``, ``0.3-1.5``,
   ``1.5-2.5``, ``2.5-3.5``, ``>= 3.5`` m/s.
 
+A third split takes the turns in place apart by what asked for them (``ExplorerAutopilot.asked_by``
+and its goal's age): ``new goal`` (the path follower, within ``NEW_GOAL_SECONDS`` of a new goal:
+the first one after none, or one over 3 m from the last), ``path`` (the path follower
+otherwise: a bend sharper than the rover can drive), ``look`` (at a frontier reached),
+``pocket look``, ``approach`` (a rock's final metres), ``recovery``; with the seconds, the turns
+begun (``turn_starts``).
+
 ``--set NAME=VALUE`` sets an explorer option before the mission (``ExplorerAutopilot``'s
 fields, e.g. ``turn_weight``), as ``follower.NAME`` one of the path follower's
 (``explorer.control.PurePursuit``: ``decel``, ``wall_speed_gain``, ...), as ``grid.NAME`` one
@@ -47,6 +54,8 @@ SPEED_BANDS = ((0.3, "< 0.3"), (1.5, "0.3-1.5"), (2.5, "1.5-2.5"), (3.5, "2.5-3.
                (float("inf"), ">= 3.5"))
 MODES = ("explore", "approach", "pickup", "home", "done")
 MOTIONS = ("turn in place",) + tuple(label for _, label in SPEED_BANDS)
+TURN_CAUSES = ("new goal", "path", "look", "pocket look", "approach", "recovery")
+NEW_GOAL_SECONDS = 1.0  # a turn in place begun this soon after a new goal is the new goal's
 
 
 def parse_setting(text: str) -> tuple[str, Any]:
@@ -122,9 +131,25 @@ def motion_of(pilot: Any, speed: float) -> str:
     return SPEED_BANDS[-1][1]
 
 
+def ordered(counts: collections.Counter) -> list[str]:
+    """The causes counted, in ``TURN_CAUSES``' order and then any other (none expected)."""
+    return [k for k in TURN_CAUSES if counts[k]] + sorted(set(counts) - set(TURN_CAUSES))
+
+
+def turn_cause(pilot: Any) -> str:
+    """What asked for the turn in place of the explorer ``pilot``'s last command: one of
+    ``TURN_CAUSES`` (see the module docstring), else its ``asked_by``."""
+    by = pilot.asked_by
+    if by == "follow":
+        young = pilot.clock.tick - pilot.goal_moved_at <= NEW_GOAL_SECONDS * pilot.fps
+        return "new goal" if young else "path"
+    return by
+
+
 def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]) -> dict:
     """One explorer mission on ``world`` (``"default"``, ``"udacity"`` or ``"generate:N"``)
     with ``settings`` applied; its report plus ``modes`` and ``motions`` (s per bucket) and
+    ``turns`` (s turning in place by cause) and ``turn_starts`` (turns begun by cause) and
     ``all_in_at`` (s when the last sample was in the bed, None if never)."""
     from mission.inprocess import build_mission, run_inprocess
 
@@ -139,14 +164,24 @@ def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]
     frame = 1.0 / sim.fps
     modes: collections.Counter = collections.Counter()
     motions: collections.Counter = collections.Counter()
+    turns: collections.Counter = collections.Counter()
+    turn_starts: collections.Counter = collections.Counter()
     all_in: list[float] = []
+    last_turn = [""]  # the cause of the previous frame's turn in place ("" if none)
 
     def on_frame(_telemetry) -> None:
         if sim.frame == 0:
             return
         modes[pilot.mode] += frame
+        cause = ""
         if pilot.mode not in ("pickup", "done"):
-            motions[motion_of(pilot, sim.dynamics.v)] += frame
+            motion = motion_of(pilot, sim.dynamics.v)
+            motions[motion] += frame
+            if motion == "turn in place":
+                cause = turn_cause(pilot)
+                turns[cause] += frame
+                turn_starts[cause] += cause != last_turn[0]
+        last_turn[0] = cause
         if not all_in and sim.initial_sample_count and \
                 sim.samples_collected >= sim.initial_sample_count:
             all_in.append(sim.time)
@@ -156,6 +191,8 @@ def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]
     report.update(world=world, seed=seed, settings=settings,
                   modes={k: round(modes[k], 1) for k in MODES if modes[k]},
                   motions={k: round(motions[k], 1) for k in MOTIONS if motions[k]},
+                  turns={k: round(turns[k], 1) for k in ordered(turns)},
+                  turn_starts={k: turn_starts[k] for k in ordered(turn_starts)},
                   all_in_at=round(all_in[0], 2) if all_in else None)
     return report
 
@@ -206,15 +243,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['world']:14s} seed {r['seed']:2d}: done at {r['completed_at'] or r['sim_time']:6.1f} s, "
               f"mapped {r['mapped_percent']:.1f} %, {r['rocks_collected']}/{r['samples']} "
               f"(all in at {r['all_in_at']} s), home {r['returned_home']}; modes {r['modes']}; "
-              f"motion {r['motions']}")
+              f"motion {r['motions']}; turns in place s {r['turns']}, begun {r['turn_starts']}")
     for w in worlds:
         rs = [r for r in runs if r["world"] == w]
         done = [r["completed_at"] or r["sim_time"] for r in rs]
         mean = {k: round(statistics.mean(r["motions"].get(k, 0.0) for r in rs), 1) for k in MOTIONS}
+        turn_mean = {k: round(statistics.mean(r["turns"].get(k, 0.0) for r in rs), 1)
+                     for k in TURN_CAUSES}
+        begun = {k: round(statistics.mean(r["turn_starts"].get(k, 0) for r in rs), 1)
+                 for k in TURN_CAUSES}
         print(f"{w}: {len(rs)} run(s), done at mean {statistics.mean(done):.1f} / worst "
               f"{max(done):.1f} s, mapped mean {statistics.mean(r['mapped_percent'] for r in rs):.2f} %, "
               f"all in {sum(r['rocks_collected'] == r['samples'] for r in rs)}/{len(rs)}; "
-              f"mean s by motion {mean}")
+              f"mean s by motion {mean}; turning in place, mean s by cause {turn_mean}, turns "
+              f"begun {begun}")
     if args.out:
         args.out.write_text(json.dumps(runs, indent=1))
     return 0

@@ -229,6 +229,11 @@ class ExplorerAutopilot(RoverAutopilot):
         self.path: np.ndarray | None = None
         self.goal: tuple[int, int] | None = None
         self.goal_since = 0  # tick of the last metre of progress towards the goal
+        self.goal_moved_at = -10 ** 9  # tick of the last new goal (none before, or > 3 m away)
+        # which part of the state machine gave the latest command (a report's figures only):
+        # "follow" (the path), "look", "pocket look", "approach" (a rock's final metres),
+        # "recovery", "pickup", "home" (arrived), "wait" (no path), "done"
+        self.asked_by = ""
         # (yaw deg to face, tick to give up by, the frontier goal (x, y)) while looking at a
         # frontier reached (see the class), else None
         self.look: tuple[float, int, tuple[int, int]] | None = None
@@ -455,17 +460,20 @@ class ExplorerAutopilot(RoverAutopilot):
             self.was_picking = True
             self.mode = "pickup"
             self.detector.reset()
+            self.asked_by = "pickup"
             return Command(0.0, 0.0, 0.0), False
         if self.was_picking:
             self.was_picking = False
             self._picked_up(pose)
         if self.mode == "done":
+            self.asked_by = "done"
             return stop, False
 
         # A sample within reach: stop and pick it up (whatever the mode).
         if rover.near_sample:
             self.detector.reset()
             self.mode = "pickup"
+            self.asked_by = "pickup"
             if abs(speed) < 0.05 and tick - self.pickup_sent_tick > 3:
                 self.pickup_sent_tick = tick
                 return stop, True
@@ -482,15 +490,18 @@ class ExplorerAutopilot(RoverAutopilot):
         self.recovery.progress(pose)
         manoeuvre = self.recovery.command(tick)
         if manoeuvre is not None:
+            self.asked_by = "recovery"
             return manoeuvre, False
         if self.detector.update(pose, self._wants_motion()):
             self.detector.reset()
             self.stuck_ticks += self.detector.window
+            self.asked_by = "recovery"
             return self._stuck(tick, pose), False
 
         if self.mode == "approach":
             cmd = self._approach(tick, pose, speed)
             if cmd is not None:
+                self.asked_by = "approach"
                 return cmd, False
         if tick - self.last_plan >= (self.replan_every if self.path is not None else 6):
             self._plan(tick, pose)
@@ -501,14 +512,18 @@ class ExplorerAutopilot(RoverAutopilot):
                     self.mode = "done"
                     self.completed_at = self.sim_time
                     log.info("%s: home at %.1f s, %.2f m from the start", self.name, self.sim_time, d)
+                self.asked_by = "home"
                 return stop, False
         if self.look is not None:
+            self.asked_by = "pocket look" if self._looking_into_pocket() else "look"
             cmd = self._look(tick, pose, speed)
             if cmd is not None:
                 return cmd, False
+        self.asked_by = "follow"
         if self.path is None:
             if self.mode == "home":
                 return self._home_direct(pose, speed), False
+            self.asked_by = "wait"
             if tick < self.backoff_until:
                 return Command(-0.4, 0.0, 0.0), False
             return stop, False
@@ -527,11 +542,13 @@ class ExplorerAutopilot(RoverAutopilot):
                     self.looks += yaw is not None
                 if yaw is not None:
                     self.look = (yaw, tick + int(self.look_seconds * self.fps), self.goal)
+                    self.asked_by = "pocket look" if self._looking_into_pocket() else "look"
                     self.path = None
                     return Command(0.0, 1.5, 0.0, True), False
                 self._exhaust(self.goal, 2.5)
                 self.goal, self.path = None, None
                 self.last_plan = -10 ** 9
+                self.asked_by = "wait"
                 return Command(0.0, 0.5, 0.0), False
         clearance = self._clearance(pose)
         cmd = self.follower.command(pose, speed, self.path, clearance,
@@ -1049,6 +1066,11 @@ class ExplorerAutopilot(RoverAutopilot):
             near = d == d.min()
         return float(xs[near].mean()) + 0.5, float(ys[near].mean()) + 0.5
 
+    def _looking_into_pocket(self) -> bool:
+        """Whether the look under way (``self.look``) is into a pocket beside a search goal."""
+        return self.look is not None and self._pocket_look is not None and \
+            self._pocket_look[0] == self.look[2]
+
     def _pocket_yaw(self, goal: tuple[int, int], pose) -> float | None:
         """The yaw (deg) to face to look into the pocket beside search goal ``goal`` (x, y)
         just reached (``_pocket_look``); None when that goal is no pocket's, or the pocket is
@@ -1088,6 +1110,9 @@ class ExplorerAutopilot(RoverAutopilot):
         return cell
 
     def _set_path(self, goal: tuple[int, int] | None, tick: int) -> None:
+        old = self.goal
+        if goal is not None and (old is None or math.hypot(goal[0] - old[0], goal[1] - old[1]) > 3.0):
+            self.goal_moved_at = tick
         self.goal = goal
         self.path = None if goal is None else self.planner.path_to(goal)
         self.follower.reset()

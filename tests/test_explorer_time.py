@@ -42,4 +42,32 @@ def test_the_splits_add_up_and_a_setting_changes_the_drive() -> None:
     assert not {"1.5-2.5", "2.5-3.5", ">= 3.5"} & set(capped["motions"])
     free = explorer_time.one_mission("default", 0, 20.0, {})
     assert {"1.5-2.5", "2.5-3.5", ">= 3.5"} & set(free["motions"])
+    # every second turning in place has its cause, and each cause's turns were begun
+    assert free["motions"]["turn in place"] > 0
+    assert sum(free["turns"].values()) == pytest.approx(free["motions"]["turn in place"], abs=0.2)
+    assert set(free["turn_starts"]) == set(free["turns"]) <= set(explorer_time.TURN_CAUSES)
     assert free["distance_driven"] > capped["distance_driven"]
+
+
+def test_a_turn_in_place_is_put_down_to_what_asked_for_it() -> None:
+    import numpy as np
+
+    from explorer.autopilot import ExplorerAutopilot
+
+    pilot = ExplorerAutopilot.create(np.zeros((200, 200, 3), np.uint8))
+    pilot.clock.tick, pilot.asked_by = 300, "follow"
+    pilot.goal_moved_at = 300 - 20  # a new goal 2/3 s ago
+    assert explorer_time.turn_cause(pilot) == "new goal"
+    pilot.goal_moved_at = 300 - 31  # over NEW_GOAL_SECONDS ago: the path's own bend
+    assert explorer_time.turn_cause(pilot) == "path"
+    for by in ("look", "pocket look", "approach", "recovery"):
+        pilot.asked_by = by
+        assert explorer_time.turn_cause(pilot) == by
+    # a goal moves when it is the first, or over 3 m from the last; a step along does not
+    pilot.goal, pilot.goal_moved_at = None, -1
+    pilot._set_path((50, 50), 400)
+    assert pilot.goal_moved_at == 400
+    pilot._set_path((52, 51), 410)
+    assert pilot.goal_moved_at == 400
+    pilot._set_path((55, 50), 420)
+    assert pilot.goal_moved_at == 420
