@@ -163,6 +163,13 @@ class ExplorerAutopilot(RoverAutopilot):
     frontiers run out, the second looks closer at glimpsed sand again, visiting only the
     frontiers that pay for their trip.
 
+    Pockets on the way (``pocket_detour``, off by default): while samples are missing and
+    frontiers remain, a pocket (as the search's) is looked into at once when a free cell beside
+    it is within ``pocket_detour`` of path cost (the planner's: 1 a metre in the open, up to 13
+    for a cell by a wall) and ``pocket_settled`` m or more from every frontier cell (ground
+    still being explored shows pockets that a nearer look soon clears). A sample in a notch is
+    then found when the rover passes by, not on a trip back once the map is done.
+
     Stopping rule: with every sample in, exploring stops once the map has grown by less than
     ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
     when the unknown area behind it (``planning.unknown_behind``, within ``behind_radius`` m)
@@ -208,6 +215,8 @@ class ExplorerAutopilot(RoverAutopilot):
     search_seen: float = 50.0
     pocket_depth: int = 3
     pocket_nav: float = 10.0
+    pocket_detour: float | None = None  # off (see "Pockets on the way")
+    pocket_settled: float = 6.0
     rock_reach: float = 5.0
     home_by: float | None = None
     home_speed: float = 3.0
@@ -890,6 +899,18 @@ class ExplorerAutopilot(RoverAutopilot):
         if not fronts and self.rover.sample_count == 0 and self._look_closer(tick, pose):
             return
         pocket, sand = False, None  # searching a pocket (below), its hidden sand
+        if fronts and self.pocket_detour is not None and self.rover.sample_count > 0:
+            # A pocket close by, in a part of the map already explored (no frontier within
+            # pocket_settled m), while exploring: looked into now, not on a trip back once the
+            # map is done.
+            beside, sand = self._pocket_cells(grid)
+            beside &= costs <= self.pocket_detour
+            if beside.any():
+                beside &= ndimage.distance_transform_edt(~cells) > self.pocket_settled
+            near = frontier_clusters(beside, costs, pose=pose, turn_weight=self.turn_weight,
+                                     window=grid.window) if beside.any() else []
+            if near:
+                fronts, pocket = near, True
         if not fronts:
             # A rock seen is never given up while time remains: try it again (each approach
             # picks the side with the most room, see _rock_cell).

@@ -688,6 +688,43 @@ def test_the_search_goes_first_to_sand_glimpsed_in_a_shadow_with_ground_unseen_b
     assert nook.searching and nook.goal[0] <= 6  # the west wall foot
 
 
+def test_a_pocket_close_by_in_explored_ground_is_looked_into_while_exploring():
+    """``pocket_detour`` (off by default): with a sample missing, a pocket of glimpsed sand no
+    frame showed in plain view (a notch at the north wall), beside a cell within
+    ``pocket_detour`` of path cost and ``pocket_settled`` m or more from every frontier, is looked into before the frontier
+    (generate(1013), seeds 0 and 3: the notch's sample otherwise waits for the search after the
+    map is done, found at 745 s or never). Off, or with a frontier beside the pocket (the
+    ground there still being explored), the frontier comes first."""
+    def room(east: int, detour: float | None) -> ExplorerAutopilot:
+        pilot = _pilot(pocket_detour=detour)
+        pilot.rover.sample_count = 1
+        g = pilot.grid
+        g.nav[5:16, 5:east] = 1000  # known ground; beyond x = east, nothing seen: a frontier
+        g.seen_near[:, :east] = g.seen_close[:, :east] = g.seen_clear[:, :east] = 1000
+        g.obs[16:19, 9:12] = 3000  # north of it, the notch: obstacle votes, from shadows
+        g.obs_shadowed[16:19, 9:12] = 2900
+        g.seen_clear[16:19, 9:12] = 0  # seen from close, never in plain view
+        g.nav[17, 10] = 30  # sand glimpsed at its back
+        g._navigable = g._navigable_loose = g._obstacle = None
+        return pilot
+
+    pose = (10.5, 13.5, 0.0)  # 2 m from the notch's mouth, path cost 11 (cells by a wall cost more)
+    on = room(east=40, detour=12.0)
+    on._plan(5, pose)
+    assert on.mode == "explore" and not on.searching and on.path is not None
+    assert 9 <= on.goal[0] <= 11 and on.goal[1] == 15  # beside the notch
+    assert on._pocket_look == (on.goal, (10.5, 17.5))
+    off = room(east=40, detour=None)
+    off._plan(5, pose)
+    assert off.goal[0] >= 30  # the frontier at x = 39
+    near = room(east=40, detour=10.0)  # the notch's mouth past pocket_detour: the frontier
+    near._plan(5, pose)
+    assert near.goal[0] >= 30
+    unsettled = room(east=16, detour=12.0)  # the frontier (x = 15) within 6 m of the notch
+    unsettled._plan(5, pose)
+    assert unsettled.goal[0] == 15
+
+
 def test_the_search_looks_into_a_pocket_of_sand_no_frame_showed_in_plain_view():
     """generate(1013), seeds 0, 5 and 7 (issue #16): a sample lost in a notch between two
     boulders at a wall foot, its cells seen from close only from the sides, past the boulders'
