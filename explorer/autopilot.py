@@ -260,6 +260,8 @@ class ExplorerAutopilot(RoverAutopilot):
         self.frontiers_left = 0
         self.unreachable_plans = 0
         self.loose_until = -1  # tick until which plans use the looser map rule
+        self.trail_until = -1  # tick until which plans pass through the cells driven through
+        self.trail_plans = 0  # times that fallback was taken
         self.loose_plans = 0  # times that fallback was taken
         self.frontiers_exhausted = False
         self.close_looks_at: float | None = None  # s when the second round began (see the class)
@@ -364,6 +366,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "recoveries": self.recoveries,
             "loose_plans": self.loose_plans,
             "home_on_trail": self.home_on_trail,
+            "trail_plans": self.trail_plans,
             "frontier_looks": self.looks,
             "recovery_steps": dict(collections.Counter(self.recovery.history)),
             "plans": self.plans,
@@ -782,7 +785,7 @@ class ExplorerAutopilot(RoverAutopilot):
         blocked = self.blocked_until > tick
         loose = tick < self.loose_until  # see the fallback below: no frontier reachable
         navigable = (self.grid.navigable_loose if loose else self.grid.navigable).copy()
-        if self.home_on_trail and self.mode == "home":
+        if (self.home_on_trail and self.mode == "home") or tick < self.trail_until:
             navigable |= self.trail
         # The rover's own cell and its neighbours (under and beside it, never in the camera's
         # view) are passable unless decided obstacle.
@@ -890,6 +893,20 @@ class ExplorerAutopilot(RoverAutopilot):
             self.blocked_until[:] = -1
             self.loose_until = tick + int(self.loose_for * self.fps)
             self.loose_plans += 1
+            self.unreachable_plans = 0
+            self._plan(tick, pose)
+            return
+        if not fronts and loose and tick >= self.trail_until and \
+                self._has_frontier(cells, grid.window):
+            # None on the looser rule either: the rover stands where the map has no way out
+            # (generate(777), seed 6: stuck by a wall at 173 s in a corner it reached past cells
+            # decided obstacle, it searched and went home at 199 s with 40 % mapped, the way
+            # home found through the cells driven through). The way it came is a way out: for
+            # the rest of the looser rule's time, plan through those cells too.
+            log.info("%s: no frontier reachable on the looser rule at %.1f s: planning through "
+                     "the cells driven through", self.name, self.sim_time)
+            self.trail_until = self.loose_until
+            self.trail_plans += 1
             self.unreachable_plans = 0
             self._plan(tick, pose)
             return

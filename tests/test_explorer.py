@@ -688,6 +688,42 @@ def test_the_search_goes_first_to_sand_glimpsed_in_a_shadow_with_ground_unseen_b
     assert nook.searching and nook.goal[0] <= 6  # the west wall foot
 
 
+def test_walled_in_on_the_map_it_plans_out_through_the_cells_it_drove_through():
+    """generate(777), seed 6 (issue #16): stuck by a wall at 173 s in a corner it had reached
+    past cells decided obstacle, no frontier reachable on either map rule, the explorer took
+    the map for explored, searched and went home at 199 s with 40 % mapped. Once the looser
+    rule has nothing reachable either, plans pass through the cells driven through (the way
+    it came), and the frontier beyond is explored."""
+    def walled(trail: bool) -> ExplorerAutopilot:
+        pilot = _pilot()
+        pilot.rover.sample_count = 5
+        g = pilot.grid
+        g.nav[2:19, 2:41] = 1000  # open ground; beyond x = 40 nothing seen: a frontier
+        g.seen_near[:, :41] = g.seen_close[:, :41] = g.seen_clear[:, :41] = 1000
+        ring = np.zeros_like(g.nav, bool)
+        ring[7:14, 7:14] = True
+        ring[8:13, 8:13] = False  # a 5 x 5 room round the rover, its walls decided obstacle
+        g.nav[ring], g.obs[ring] = 0, 1000
+        g._navigable = g._navigable_loose = g._obstacle = None
+        if trail:
+            pilot.trail[10, 10:17] = True  # it came in from the east, through (13, 10)
+        return pilot
+
+    pose = (10.5, 10.5, 0.0)
+    for trail in (True, False):
+        pilot = walled(trail)
+        for tick in range(5, 5 + 20 * 6, 6):  # back-offs, the looser rule, back-offs again
+            pilot._plan(tick, pose)
+            if pilot.goal is not None or pilot.mode == "home":
+                break
+        if trail:
+            assert pilot.trail_plans == 1 and pilot.loose_plans == 1
+            assert pilot.mode == "explore" and not pilot.searching and pilot.goal[0] >= 38
+            assert (13, 10) in {(int(x), int(y)) for x, y in pilot.path}
+        else:  # nothing to plan through: the map looks explored (the search finds no way out)
+            assert pilot.trail_plans == 1 and pilot.goal is None
+
+
 def test_a_pocket_close_by_in_explored_ground_is_looked_into_while_exploring():
     """``pocket_detour`` (off by default): with a sample missing, a pocket of glimpsed sand no
     frame showed in plain view (a notch at the north wall), beside a cell within
