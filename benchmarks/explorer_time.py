@@ -19,8 +19,9 @@ frame's 1/fps s):
   ``1.5-2.5``, ``2.5-3.5``, ``>= 3.5`` m/s.
 
 A third split takes the turns in place apart by what asked for them (``ExplorerAutopilot.asked_by``
-and its goal's age): ``new goal`` (the path follower, within ``NEW_GOAL_SECONDS`` of a new goal:
-the first one after none, or one over 3 m from the last), ``path`` (the path follower
+and its goal's age, when the turn began): ``new goal`` (the path follower, begun within
+``NEW_GOAL_SECONDS`` of a new goal: the first one after none, or one over 3 m from the last),
+``path`` (the path follower
 otherwise: a bend sharper than the rover can drive), ``look`` (at a frontier reached),
 ``pocket look``, ``approach`` (a rock's final metres), ``recovery``; with the seconds, the turns
 begun (``turn_starts``).
@@ -167,7 +168,7 @@ def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]
     turns: collections.Counter = collections.Counter()
     turn_starts: collections.Counter = collections.Counter()
     all_in: list[float] = []
-    last_turn = [""]  # the cause of the previous frame's turn in place ("" if none)
+    last_turn = ["", ""]  # the previous frame's turn in place: its cause and asked_by ("" if none)
 
     def on_frame(_telemetry) -> None:
         if sim.frame == 0:
@@ -178,10 +179,13 @@ def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]
             motion = motion_of(pilot, sim.dynamics.v)
             motions[motion] += frame
             if motion == "turn in place":
-                cause = turn_cause(pilot)
+                # a turn keeps the cause it began with (a new goal's turn may last past
+                # NEW_GOAL_SECONDS)
+                going_on = last_turn[0] and pilot.asked_by == last_turn[1]
+                cause = last_turn[0] if going_on else turn_cause(pilot)
                 turns[cause] += frame
-                turn_starts[cause] += cause != last_turn[0]
-        last_turn[0] = cause
+                turn_starts[cause] += not going_on
+        last_turn[:] = [cause, pilot.asked_by if cause else ""]
         if not all_in and sim.initial_sample_count and \
                 sim.samples_collected >= sim.initial_sample_count:
             all_in.append(sim.time)

@@ -46,6 +46,10 @@ def test_the_splits_add_up_and_a_setting_changes_the_drive() -> None:
     assert free["motions"]["turn in place"] > 0
     assert sum(free["turns"].values()) == pytest.approx(free["motions"]["turn in place"], abs=0.2)
     assert set(free["turn_starts"]) == set(free["turns"]) <= set(explorer_time.TURN_CAUSES)
+    # a turn is put down to what began it: no more turns begun than turning frames, and at
+    # least one frame of turning per turn begun
+    frames = {k: round(v * 30) for k, v in free["turns"].items()}
+    assert all(1 <= free["turn_starts"][k] <= frames[k] for k in frames)
     assert free["distance_driven"] > capped["distance_driven"]
 
 
