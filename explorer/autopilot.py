@@ -147,7 +147,9 @@ class ExplorerAutopilot(RoverAutopilot):
     camera looks where the rover drives, so a side passage whose mouth the path ran along is
     otherwise marked explored unseen (off by default: measured faster on generated worlds but
     slower on Udacity's map, see the README);
-    ``loose_for`` s of planning on the world map's looser rule once no frontier is reachable.
+    ``loose_for`` s of planning on the world map's looser rule once no frontier is reachable
+    (and, nothing reachable on that rule either, for the rest of that time through the cells
+    driven through too: the way the rover came is a way out).
 
     Glimpsed sand: while samples are missing, a cell with sand glimpsed (``EvidenceGrid.known``:
     a side passage seen past a bend) is known only once seen from within ``close_range`` m, so
