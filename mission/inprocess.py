@@ -116,6 +116,10 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
         "home_eta_at_leaving": summary.get("home_eta_at_leaving"),
         "home_path_m_at_leaving": summary.get("home_path_m_at_leaving"),
         "recoveries": summary.get("recoveries"),
+        # the explorer's fallbacks when no frontier is reachable (None for other autopilots)
+        "loose_plans": summary.get("loose_plans"),
+        "trail_plans": summary.get("trail_plans"),
+        "home_on_trail": summary.get("home_on_trail"),
     }
 
 

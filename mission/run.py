@@ -514,6 +514,10 @@ def mission_report(args: argparse.Namespace, autopilot: Any, sim_report: dict, p
         "home_eta_at_leaving": summary.get("home_eta_at_leaving"),
         "home_path_m_at_leaving": summary.get("home_path_m_at_leaving"),
         "recoveries": summary.get("recoveries"),
+        # the explorer's fallbacks when no frontier is reachable (None for other autopilots)
+        "loose_plans": summary.get("loose_plans"),
+        "trail_plans": summary.get("trail_plans"),
+        "home_on_trail": summary.get("home_on_trail"),
         "snapshot": str(snapshot),
         "video": str(args.video) if args.video else None,
         "record": str(args.record) if args.record else None,

@@ -152,6 +152,8 @@ def test_explorer_mission_ends_when_the_explorer_completes(tmp_path):
     assert report["mission_completed"] and report["completed"] and report["returned_home"]
     assert report["go_home_reason"] == "time budget" and report["went_home_at"] >= 20
     assert 20 <= report["completed_at"] < 120
+    # the fallbacks for no frontier reachable, reported (none taken on this open ground)
+    assert (report["loose_plans"], report["trail_plans"], report["home_on_trail"]) == (0, 0, False)
 
 
 def test_explorer_with_a_deadline_is_home_by_it(tmp_path):
