@@ -23,6 +23,13 @@ from autopilots.registry import create_autopilot
 from roversim.simulator import RoverSim, build_world, ground_truth_of
 from roversim.wire import decode_packet, encode_event, parse_command
 
+#: the explorer's summary fields that both mission reports (in process and over the wire,
+#: ``mission.run``) carry, in this order (None for autopilots without them): the way home,
+#: the recoveries, and the fallbacks taken when no frontier was reachable
+EXPLORER_REPORT_KEYS = ("go_home_reason", "went_home_at", "home_eta_at_leaving",
+                        "home_path_m_at_leaving", "recoveries", "loose_plans", "trail_plans",
+                        "home_on_trail")
+
 CHAINS = 3
 
 
@@ -111,15 +118,7 @@ def run_inprocess(autopilot: Any, sim: Any, duration: float, chains: int = CHAIN
         "work_cpu_ms_median": summary.get("work_cpu_ms_median"),
         "work_cpu_ms_p99": summary.get("work_cpu_ms_p99"),
         "mode": summary.get("mode"),
-        "go_home_reason": summary.get("go_home_reason"),
-        "went_home_at": summary.get("went_home_at"),
-        "home_eta_at_leaving": summary.get("home_eta_at_leaving"),
-        "home_path_m_at_leaving": summary.get("home_path_m_at_leaving"),
-        "recoveries": summary.get("recoveries"),
-        # the explorer's fallbacks when no frontier is reachable (None for other autopilots)
-        "loose_plans": summary.get("loose_plans"),
-        "trail_plans": summary.get("trail_plans"),
-        "home_on_trail": summary.get("home_on_trail"),
+        **{key: summary.get(key) for key in EXPLORER_REPORT_KEYS},
     }
 
 

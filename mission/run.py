@@ -42,6 +42,8 @@ from server import RoverServer, save_snapshot, start_up
 from roversim.client import add_pace_options, pace_argv, pace_errors
 from server.options import build_parser as server_parser
 
+from .inprocess import EXPLORER_REPORT_KEYS
+
 log = logging.getLogger("mission")
 
 REPO = Path(__file__).resolve().parents[1]
@@ -509,15 +511,7 @@ def mission_report(args: argparse.Namespace, autopilot: Any, sim_report: dict, p
         "work_ms_p99": summary.get("work_ms_p99"),
         "work_cpu_ms_median": summary.get("work_cpu_ms_median"),
         "work_cpu_ms_p99": summary.get("work_cpu_ms_p99"),
-        "go_home_reason": summary.get("go_home_reason"),
-        "went_home_at": summary.get("went_home_at"),
-        "home_eta_at_leaving": summary.get("home_eta_at_leaving"),
-        "home_path_m_at_leaving": summary.get("home_path_m_at_leaving"),
-        "recoveries": summary.get("recoveries"),
-        # the explorer's fallbacks when no frontier is reachable (None for other autopilots)
-        "loose_plans": summary.get("loose_plans"),
-        "trail_plans": summary.get("trail_plans"),
-        "home_on_trail": summary.get("home_on_trail"),
+        **{key: summary.get(key) for key in EXPLORER_REPORT_KEYS},
         "snapshot": str(snapshot),
         "video": str(args.video) if args.video else None,
         "record": str(args.record) if args.record else None,
