@@ -163,7 +163,9 @@ class ExplorerAutopilot(RoverAutopilot):
     on arrival, for at most ``look_seconds`` s). With every sample in, exploring goes in two
     rounds: the first takes every cell seen from within ``near_range`` m for known; when its
     frontiers run out, the second looks closer at glimpsed sand again, visiting only the
-    frontiers that pay for their trip.
+    frontiers that pay for their trip; when those run out too, the frontiers of sand glimpsed
+    in the shadow of obstacles that pay (``shadow_last``: a narrow side passage whose mouth
+    the faces of its near wall made look known).
 
     Pockets on the way (``pocket_detour``, off by default): while samples are missing and
     frontiers remain, a pocket (as the search's) is looked into at once when a free cell beside
@@ -207,6 +209,9 @@ class ExplorerAutopilot(RoverAutopilot):
     unreachable_patience: int = 8
     loose_for: float = 30.0
     turn_weight: float = 30.0  # score per 180 deg of bearing to a frontier (10 before issue #16's tuning)
+    keep_radius: float = 2.0  # m: a frontier this close to the goal is the goal's (hysteresis) ...
+    keep_margin: float = 8.0  # ... and is kept unless its score is this much worse than the best
+    shadow_last: bool = True  # with every sample in, shadowed sand that pays is explored last
     min_frontier: int = 3
     stale_after: float = 60.0
     stale_gain: float = 0.01
@@ -265,6 +270,8 @@ class ExplorerAutopilot(RoverAutopilot):
         self.trail_until = -1  # tick until which plans pass through the cells driven through
         self.trail_plans = 0  # times that fallback was taken
         self.loose_plans = 0  # times that fallback was taken
+        self.shadow_plans = 0  # plans that chose shadowed sand with every sample in (shadow_last)
+        self._shadow_paying: list = []  # those frontiers, from the latest _shadow_pays
         self.frontiers_exhausted = False
         self.close_looks_at: float | None = None  # s when the second round began (see the class)
         self.searching = False  # looking for missing samples along the wall feet
@@ -369,6 +376,7 @@ class ExplorerAutopilot(RoverAutopilot):
             "loose_plans": self.loose_plans,
             "home_on_trail": self.home_on_trail,
             "trail_plans": self.trail_plans,
+            "shadow_plans": self.shadow_plans,
             "frontier_looks": self.looks,
             "recovery_steps": dict(collections.Counter(self.recovery.history)),
             "plans": self.plans,
@@ -868,7 +876,7 @@ class ExplorerAutopilot(RoverAutopilot):
                                    min_size=self.min_frontier, unknown=~known,
                                    behind_radius=self.behind_radius, min_behind=self.stale_area,
                                    window=grid.window)
-        if self._exploring_stale(tick, fronts):
+        if self._exploring_stale(tick, fronts) and not self._shadow_pays(closer, grid, costs, pose):
             if self._look_closer(tick, pose):
                 return
             self.frontiers_exhausted = True
@@ -949,13 +957,8 @@ class ExplorerAutopilot(RoverAutopilot):
                 # boulders, a whole region behind it on generate(11), seed 0).
                 # Those with stale_area m^2 or more unknown behind them (a wall foot's shadow
                 # has the wall's interior behind it, known: no sand votes there).
-                unseen = ~self.grid.known(shadows=True)
-                hidden = frontier_cells(grid.free, ~unseen, grid.window) & ~self.exhausted
-                fronts = [f for f in frontier_clusters(hidden, costs, pose=pose,
-                                                       turn_weight=self.turn_weight, unknown=unseen,
-                                                       behind_radius=self.behind_radius,
-                                                       window=grid.window)
-                          if f.behind >= self.stale_area] if hidden.any() else []
+                fronts = [f for f in self._shadow_fronts(grid, costs, pose)
+                          if f.behind >= self.stale_area]
                 # Next, pockets with sand glimpsed in them that no frame has shown in plain
                 # view from close (a notch between boulders at a wall foot, seen only past the
                 # boulders' faces): each is looked into from beside it (see _decide). Once
@@ -981,6 +984,13 @@ class ExplorerAutopilot(RoverAutopilot):
                              "wall feet", self.name, self.sim_time, self.rover.sample_count)
                 self.searching = bool(fronts)
                 self.searched |= self.searching
+        if not fronts and self._shadow_pays(closer, grid, costs, pose):
+            # Every sample in, no frontier left: last, sand glimpsed in the shadow of obstacles
+            # when what lies behind pays for the trip (a narrow side passage whose near wall
+            # hid its floor: its mouth "known" from the wall's faces, generate(4567), seed 7
+            # went home with two such passages unseen, 94 % mapped).
+            fronts = self._shadow_paying
+            self.shadow_plans += 1
         if not fronts:
             self.frontiers_exhausted = True
             self._go_home("all samples collected, no frontier left" if self.rover.sample_count == 0
@@ -991,8 +1001,8 @@ class ExplorerAutopilot(RoverAutopilot):
         if self.goal is not None:  # hysteresis: keep the current frontier unless much worse
             for f in fronts:
                 d = np.hypot(f.cells[:, 1] - self.goal[0], f.cells[:, 0] - self.goal[1]).min()
-                if d <= 2.0:
-                    if f.score <= fronts[0].score + 8.0:
+                if d <= self.keep_radius:
+                    if f.score <= fronts[0].score + self.keep_margin:
                         chosen = f
                     break
         if self.goal is None or chosen.goal != self.goal:
@@ -1019,6 +1029,25 @@ class ExplorerAutopilot(RoverAutopilot):
         ``stale_area`` plus ``area_per_metre`` per metre of path cost to it."""
         return front.behind is not None and \
             front.behind >= self.stale_area + self.area_per_metre * front.cost
+
+    def _shadow_fronts(self, grid, costs: np.ndarray, pose) -> list:
+        """Frontiers of sand glimpsed in the shadow of obstacles (``EvidenceGrid.known(shadows=True)``),
+        best first, each with the unknown area behind it (on that rule)."""
+        unseen = ~self.grid.known(shadows=True)
+        hidden = frontier_cells(grid.free, ~unseen, grid.window) & ~self.exhausted
+        if not hidden.any():
+            return []
+        return frontier_clusters(hidden, costs, pose=pose, turn_weight=self.turn_weight,
+                                 unknown=unseen, behind_radius=self.behind_radius,
+                                 window=grid.window)
+
+    def _shadow_pays(self, closer: bool, grid, costs: np.ndarray, pose) -> bool:
+        """Whether, every sample in and the second round begun (``closer``), a frontier of
+        shadowed sand pays for its trip (``shadow_last``); they are kept in ``_shadow_paying``."""
+        self._shadow_paying = []
+        if closer and self.rover.sample_count == 0 and self.shadow_last:
+            self._shadow_paying = [f for f in self._shadow_fronts(grid, costs, pose) if self.pays(f)]
+        return bool(self._shadow_paying)
 
     def _exploring_stale(self, tick: int, fronts: list) -> bool:
         """Whether exploring no longer pays: every sample is in, no frontier left pays for its

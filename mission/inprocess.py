@@ -28,7 +28,7 @@ from roversim.wire import decode_packet, encode_event, parse_command
 #: the recoveries, and the fallbacks taken when no frontier was reachable
 EXPLORER_REPORT_KEYS = ("go_home_reason", "went_home_at", "home_eta_at_leaving",
                         "home_path_m_at_leaving", "recoveries", "loose_plans", "trail_plans",
-                        "home_on_trail")
+                        "home_on_trail", "shadow_plans")
 
 CHAINS = 3
 

@@ -724,6 +724,41 @@ def test_walled_in_on_the_map_it_plans_out_through_the_cells_it_drove_through():
             assert pilot.trail_plans == 1 and pilot.goal is None
 
 
+def test_with_every_sample_in_a_passage_behind_a_shadowed_mouth_is_explored_last():
+    """generate(4567), seed 7 (issue #16) went home at 538 s with 94.0 % mapped: two narrow side
+    passages unseen, their mouths "known" from the faces of the walls in front of them
+    (obstacle votes from the shadow of nearer obstacles, over glimpsed sand). With every sample
+    in and no frontier left, such shadowed sand is explored last when the unknown area behind
+    it pays for the trip (``shadow_last``); off, or with nothing behind the mouth (a wall's
+    foot), the rover goes home."""
+    def room(shadow_last: bool, depth: int) -> ExplorerAutopilot:
+        pilot = _pilot(shadow_last=shadow_last)
+        pilot.rover.sample_count = 0
+        g = pilot.grid
+        g.nav[5:16, 5:30] = 1000  # a room, seen from close everywhere
+        g.seen_near[:, :] = g.seen_close[:, :] = g.seen_clear[:, :] = 1000
+        g.obs[16:40, 5:30] = 3000  # its north wall, seen
+        g.obs[16:18, 10:13] = 1000  # the mouth: glimpsed sand under obstacle votes ...
+        g.obs_shadowed[16:18, 10:13] = 900  # ... from the shadow of nearer obstacles
+        g.nav[16:18, 10:13] = 100
+        g.obs[18:18 + depth, 10:13] = 0  # beyond it, never seen: the passage
+        g.seen_near[18:18 + depth, 10:13] = g.seen_close[18:18 + depth, 10:13] = 0
+        g._navigable = g._navigable_loose = g._obstacle = None
+        return pilot
+
+    pose = (20.5, 10.5, 0.0)
+    on = room(True, depth=15)
+    assert on.grid.known()[16, 11] and not on.grid.known(shadows=True)[16, 11]
+    on._plan(5, pose)
+    assert on.close_looks_at is not None  # the second round began: no frontier left there
+    assert on.mode == "explore" and on.shadow_plans == 1
+    assert 9 <= on.goal[0] <= 13 and on.goal[1] == 15  # beside the mouth
+    for pilot in (room(False, depth=15), room(True, depth=0)):
+        pilot._plan(5, pose)
+        assert pilot.mode == "home" and pilot.shadow_plans == 0
+        assert pilot.go_home_reason == "all samples collected, no frontier left"
+
+
 def test_a_pocket_close_by_in_explored_ground_is_looked_into_while_exploring():
     """``pocket_detour`` (off by default): with a sample missing, a pocket of glimpsed sand no
     frame showed in plain view (a notch at the north wall), beside a cell within

@@ -153,7 +153,8 @@ def test_explorer_mission_ends_when_the_explorer_completes(tmp_path):
     assert report["go_home_reason"] == "time budget" and report["went_home_at"] >= 20
     assert 20 <= report["completed_at"] < 120
     # the fallbacks for no frontier reachable, reported (none taken on this open ground)
-    assert (report["loose_plans"], report["trail_plans"], report["home_on_trail"]) == (0, 0, False)
+    assert (report["loose_plans"], report["trail_plans"], report["home_on_trail"],
+            report["shadow_plans"]) == (0, 0, False, 0)
 
 
 def test_explorer_with_a_deadline_is_home_by_it(tmp_path):
