@@ -271,7 +271,6 @@ class ExplorerAutopilot(RoverAutopilot):
         self.trail_plans = 0  # times that fallback was taken
         self.loose_plans = 0  # times that fallback was taken
         self.shadow_plans = 0  # plans that chose shadowed sand with every sample in (shadow_last)
-        self._shadow_paying: list = []  # those frontiers, from the latest _shadow_pays
         self.frontiers_exhausted = False
         self.close_looks_at: float | None = None  # s when the second round began (see the class)
         self.searching = False  # looking for missing samples along the wall feet
@@ -876,7 +875,11 @@ class ExplorerAutopilot(RoverAutopilot):
                                    min_size=self.min_frontier, unknown=~known,
                                    behind_radius=self.behind_radius, min_behind=self.stale_area,
                                    window=grid.window)
-        if self._exploring_stale(tick, fronts) and not self._shadow_pays(closer, grid, costs, pose):
+        shadow = None  # the frontiers of shadowed sand that pay (_shadow_paying), once asked for
+        stale = self._exploring_stale(tick, fronts)
+        if stale:
+            shadow = self._shadow_paying(closer, grid, costs, pose)
+        if stale and not shadow:
             if self._look_closer(tick, pose):
                 return
             self.frontiers_exhausted = True
@@ -984,13 +987,16 @@ class ExplorerAutopilot(RoverAutopilot):
                              "wall feet", self.name, self.sim_time, self.rover.sample_count)
                 self.searching = bool(fronts)
                 self.searched |= self.searching
-        if not fronts and self._shadow_pays(closer, grid, costs, pose):
+        if not fronts:
             # Every sample in, no frontier left: last, sand glimpsed in the shadow of obstacles
             # when what lies behind pays for the trip (a narrow side passage whose near wall
             # hid its floor: its mouth "known" from the wall's faces, generate(4567), seed 7
             # went home with two such passages unseen, 94 % mapped).
-            fronts = self._shadow_paying
-            self.shadow_plans += 1
+            if shadow is None:
+                shadow = self._shadow_paying(closer, grid, costs, pose)
+            if shadow:
+                fronts = shadow
+                self.shadow_plans += 1
         if not fronts:
             self.frontiers_exhausted = True
             self._go_home("all samples collected, no frontier left" if self.rover.sample_count == 0
@@ -1041,13 +1047,13 @@ class ExplorerAutopilot(RoverAutopilot):
                                  unknown=unseen, behind_radius=self.behind_radius,
                                  window=grid.window)
 
-    def _shadow_pays(self, closer: bool, grid, costs: np.ndarray, pose) -> bool:
-        """Whether, every sample in and the second round begun (``closer``), a frontier of
-        shadowed sand pays for its trip (``shadow_last``); they are kept in ``_shadow_paying``."""
-        self._shadow_paying = []
-        if closer and self.rover.sample_count == 0 and self.shadow_last:
-            self._shadow_paying = [f for f in self._shadow_fronts(grid, costs, pose) if self.pays(f)]
-        return bool(self._shadow_paying)
+    def _shadow_paying(self, closer: bool, grid, costs: np.ndarray, pose) -> list:
+        """The frontiers of shadowed sand that pay for their trip (``pays``), best first, once
+        every sample is in and the second round has begun (``closer``) with ``shadow_last``;
+        else none."""
+        if not (closer and self.rover.sample_count == 0 and self.shadow_last):
+            return []
+        return [f for f in self._shadow_fronts(grid, costs, pose) if self.pays(f)]
 
     def _exploring_stale(self, tick: int, fronts: list) -> bool:
         """Whether exploring no longer pays: every sample is in, no frontier left pays for its
