@@ -165,7 +165,9 @@ class ExplorerAutopilot(RoverAutopilot):
     frontiers run out, the second looks closer at glimpsed sand again, visiting only the
     frontiers that pay for their trip; when those run out too, the frontiers of sand glimpsed
     in the shadow of obstacles that pay (``shadow_last``: a narrow side passage whose mouth
-    the faces of its near wall made look known).
+    the faces of its near wall made look known). ``pays_first_round`` (off by default: faster,
+    but it maps less, see the README's "Only frontiers that pay, from the first round"): the
+    first round too visits only the frontiers that pay for their trip.
 
     Pockets on the way (``pocket_detour``, off by default): while samples are missing and
     frontiers remain, a pocket (as the search's) is looked into at once when a free cell beside
@@ -215,6 +217,7 @@ class ExplorerAutopilot(RoverAutopilot):
     min_frontier: int = 3
     stale_after: float = 60.0
     stale_gain: float = 0.01
+    pays_first_round: bool = False  # every sample in: round 1 too visits only frontiers that pay (off: README)
     stale_area: int = 25
     area_per_metre: float = 0.1
     behind_radius: float = 10.0  # m; 6 m missed a region 6 m down a 2 m passage (generate(3301), seed 4)
@@ -924,7 +927,9 @@ class ExplorerAutopilot(RoverAutopilot):
             self._plan(tick, pose)
             return
         self.unreachable_plans = 0
-        if closer:  # the second round: only the frontiers that pay for their trip
+        if closer or (self.pays_first_round and self.rover.sample_count == 0):
+            # the second round (or the first, with pays_first_round): only the frontiers that
+            # pay for their trip
             fronts = [f for f in fronts if self.pays(f)]
         if not fronts and self.rover.sample_count == 0 and self._look_closer(tick, pose):
             return

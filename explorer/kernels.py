@@ -80,7 +80,7 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
               near_range, close_range, obstacle_range,
               seen, seen_near, seen_close, nav_votes, obs_votes, scratch, touched,
               half_nav, half_obs, half_scratch, half_touched, bins, shadow, shadow_margin,
-              obs_shadowed, seen_clear):
+              obs_shadowed, seen_clear, clear_margin):
     """One frame's votes into the evidence grid, in place (``EvidenceGrid.update``).
 
     Ground points ``gx``, ``gy`` (m, rover frame, x forward, y left), ``dist`` (m from the
@@ -109,10 +109,9 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
     that obstacle's shadow: the flat-ground projection puts the obstacle's face on ground it
     hides (a wall's interior, or a passage behind a boulder). Its weight goes to
     ``obs_shadowed`` too (a (size, size) float32 grid, summed like the others; scratch row 5).
-    A pixel of any class within ``close_range`` m and not in a shadow (no farther than
-    ``shadow_margin`` m beyond the nearest obstacle pixel of its bin) adds +1 to
-    ``seen_clear`` (scratch row 6): its cell was in plain view from close, not behind an
-    obstacle's face. ``shadow_margin`` ``inf``: no shadows (``seen_clear`` counts as
+    A pixel of any class within ``close_range`` m and no farther than ``clear_margin`` m
+    beyond the nearest obstacle pixel of its bin adds +1 to ``seen_clear`` (scratch row 6):
+    its cell was in plain view from close, not behind an obstacle's face. ``shadow_margin`` ``inf``: no shadows (``seen_clear`` counts as
     ``seen_close``).
     """
     shadows = shadow_margin < np.inf
@@ -148,7 +147,7 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
         shaded = shadows and d > shadow[bins[i]] + shadow_margin
         if d <= close_range:
             scratch[2, cell] += 1.0
-            if not shaded:
+            if not (shadows and d > shadow[bins[i]] + clear_margin):
                 scratch[6, cell] += 1.0
         p = pixels[i]
         if nav[p] != 0:

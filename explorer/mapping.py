@@ -190,6 +190,7 @@ class EvidenceGrid:
                  near_range: float = 7.0, close_range: float = 4.0, glimpse_pixels: float = 30.0,
                  half_min_pixels: float = 5.0, half_ratio: float = 0.15,
                  shadow_margin: float = 1.0, shadow_bin: float = 1.0,
+                 clear_margin: float | None = None,
                  projection=None) -> None:
         self.size = size
         self.max_range = max_range
@@ -209,6 +210,7 @@ class EvidenceGrid:
         self.half_ratio = half_ratio
         self.shadow_margin = shadow_margin
         self.shadow_bin = shadow_bin
+        self.clear_margin = shadow_margin if clear_margin is None else clear_margin
         self._bins: tuple | None = None  # (gx, gy, bins, working space) of the last ground points
         # Where the top-down pixels lie on the ground: the Unity camera's true geometry, for the
         # body's attitude (explorer.ground), not the standard warp's 10 px per metre.
@@ -267,7 +269,8 @@ class EvidenceGrid:
                   self.seen, self.seen_near, self.seen_close, self.nav, self.obs,
                   self._scratch, self._touched,
                   self.half_nav, self.half_obs, self._half_scratch, self._half_touched,
-                  *self._shadow_bins(gx, gy), self.obs_shadowed, self.seen_clear)
+                  *self._shadow_bins(gx, gy), self.obs_shadowed, self.seen_clear,
+                  float(self.clear_margin))
         self.frames_used += 1
         self._navigable = self._navigable_loose = self._obstacle = None
         return True

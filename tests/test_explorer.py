@@ -134,6 +134,40 @@ def test_glimpsed_sand_in_the_shadow_of_a_nearer_obstacle_is_unknown_to_the_sear
     assert wall.known(shadows=True)[100, 105]  # shadow, no sand: a wall's interior
 
 
+def test_the_ground_just_behind_a_boulders_foot_is_not_in_plain_view():
+    """A sample in a notch right behind a boulder was never seen yet counted as in plain view:
+    on generate(5151), seed 6, its cell had 572 plain-view pixels, all from the boulder's face
+    that the flat-ground projection lays on the ground behind the foot, within the 1 m shadow
+    margin, so the search never took the notch for a pocket and came home with 5 of 6 (issue
+    #16). Plain view (``seen_clear``) stops ``clear_margin`` m past the nearest obstacle pixel
+    of a bearing: the foot is in view, the face behind it is not."""
+    def frame(grid):
+        gx, _, _ = grid.projection.ground()
+        px = grid.projection.pixels
+        flat = np.zeros(perception.FOV_MASK.size, np.uint8)
+        nav, face = flat.copy(), flat.copy()
+        nav[px[gx < 2.3]] = 1  # floor up to 2.3 m
+        face[px[(gx >= 2.3) & (gx < 6.0)]] = 1  # a boulder's foot at 2.3 m, its face beyond
+        shape = perception.FOV_MASK.shape
+        return nav.reshape(shape), face.reshape(shape), flat.reshape(shape)
+
+    assert _grid().clear_margin == _grid().shadow_margin == 1.0  # by default, the shadow's margin
+    # 3 deg bearing bins: at 2.3 m, wider than the 0.1 m between these pixels, so every bin
+    # holds a pixel of the foot
+    margin, tight = _grid(shadow_bin=3.0), _grid(shadow_bin=3.0, clear_margin=0.3)
+    for grid in (margin, tight):
+        for _ in range(12):
+            grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *frame(grid))
+    # the foot's cell (2-3 m: floor and foot) in plain view on both rules
+    assert tight.seen_clear[100, 102] > 0 and margin.seen_clear[100, 102] > 0
+    # 0.7-1.7 m past the foot: seen from close, in plain view only within the shadow's margin
+    assert tight.seen_close[100, 103] == margin.seen_close[100, 103] > 0
+    assert margin.seen_clear[100, 103] > 0 and tight.seen_clear[100, 103] == 0
+    # the rest of the votes do not depend on it
+    for name in ("seen", "seen_close", "nav", "obs", "obs_shadowed"):
+        assert np.array_equal(getattr(margin, name), getattr(tight, name)), name
+
+
 def test_the_reported_map_takes_wall_foot_sand_that_planning_keeps_clear_of():
     """A cell with 1 navigable view in 3 (sand half in a wall's shade): navigable on the world
     map reported and scored (map_ratio 0.25), not for planning (nav_ratio 0.4)."""
@@ -599,6 +633,33 @@ def test_a_second_round_looks_closer_at_glimpsed_sand_that_pays_for_its_trip():
     assert missing.close_looks_at is None  # no first round: the glimpse rule holds already
     assert missing.mode == "explore" and missing.goal is not None and missing.goal[0] == 13
     assert 4 <= missing.goal[1] <= 7  # next to the nook (rows 5-6)
+
+
+def test_pays_first_round_skips_a_far_frontier_that_cannot_pay_for_its_trip():
+    """``pays_first_round`` (off by default, issue #16): with every sample in, the first round
+    too visits only frontiers that pay for their trip (``pays``). A corridor 31 m east ends at
+    52 m^2 unseen: with ``area_per_metre`` 1.0 that does not pay (25 + 1.0 per unit of path
+    cost, over 31 here), with 0.1 it does; a sample missing, it is visited whatever it pays."""
+    def room(samples_left: int, **options) -> ExplorerAutopilot:
+        pilot = _pilot(**options)
+        pilot.rover.sample_count = samples_left
+        g = pilot.grid
+        g.nav[5:16, 5:14] = 1000  # a room around the start
+        g.nav[9:12, 14:45] = 1000  # a corridor east, to x 44
+        g.seen_near[:, :] = 1000
+        g.seen_near[4:17, 45:49] = 0  # 52 cells unseen past its end
+        g._navigable = g._navigable_loose = g._obstacle = None
+        return pilot
+
+    strict = dict(pays_first_round=True, area_per_metre=1.0)
+    for samples_left, options in ((0, {}), (0, dict(area_per_metre=1.0)),
+                                  (0, dict(pays_first_round=True)), (1, strict)):
+        pilot = room(samples_left, **options)
+        pilot._plan(5, (10.5, 10.5, 0.0))
+        assert pilot.mode == "explore" and pilot.goal == (44, 10), (samples_left, options)
+    pilot = room(0, **strict)
+    pilot._plan(5, (10.5, 10.5, 0.0))
+    assert pilot.mode == "home" and pilot.go_home_reason.startswith("all samples collected")
 
 
 def test_goes_home_when_exploring_no_longer_grows_the_map_and_every_sample_is_in():

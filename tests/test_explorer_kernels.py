@@ -33,6 +33,7 @@ def reference_votes(grid: mapping.EvidenceGrid, x, y, c, s, reach, gx, gy, dist,
     d = dist[keep]
     pixels = grid.projection.pixels[keep]
     shaded = np.zeros(d.size, bool)  # obstacle pixels beyond the nearest of their bearing
+    unclear = np.zeros(d.size, bool)  # pixels too far beyond it for plain view
     if grid.shadow_margin < math.inf:
         bearing = np.degrees(np.arctan2(gy, gx - grid.projection.camera_x))
         bins = np.nan_to_num((bearing + 180.0) / grid.shadow_bin).astype(np.int64)
@@ -41,10 +42,11 @@ def reference_votes(grid: mapping.EvidenceGrid, x, y, c, s, reach, gx, gy, dist,
         first = np.full(bins.max(initial=0) + 1, np.inf)
         np.minimum.at(first, bins[obs_k], d[obs_k])
         shaded = first[bins] + grid.shadow_margin < d
+        unclear = first[bins] + grid.clear_margin < d
     inside = (wx >= 0) & (wx < grid.size) & (wy >= 0) & (wy < grid.size)
     if not inside.all():
         wx, wy, d, pixels = wx[inside], wy[inside], d[inside], pixels[inside]
-        shaded = shaded[inside]
+        shaded, unclear = shaded[inside], unclear[inside]
     cells = wy.astype(np.int64) * grid.size + wx.astype(np.int64)
     near = d <= grid.near_range
     n = grid.size * grid.size
@@ -52,7 +54,7 @@ def reference_votes(grid: mapping.EvidenceGrid, x, y, c, s, reach, gx, gy, dist,
     grid.seen += np.bincount(cells, minlength=n).reshape(shape)
     grid.seen_near += np.bincount(cells[near], minlength=n).reshape(shape)
     grid.seen_close += np.bincount(cells[d <= grid.close_range], minlength=n).reshape(shape)
-    grid.seen_clear += np.bincount(cells[(d <= grid.close_range) & ~shaded],
+    grid.seen_clear += np.bincount(cells[(d <= grid.close_range) & ~unclear],
                                    minlength=n).reshape(shape)
     nav_px = nav.ravel()[pixels].astype(bool)
     obs_px = obstacles.ravel()[pixels].astype(bool)
