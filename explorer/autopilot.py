@@ -175,6 +175,9 @@ class ExplorerAutopilot(RoverAutopilot):
     for a cell by a wall) and ``pocket_settled`` m or more from every frontier cell (ground
     still being explored shows pockets that a nearer look soon clears). A sample in a notch is
     then found when the rover passes by, not on a trip back once the map is done.
+    ``pocket_view`` (off by default, see the README's "The search's budget and its looks"): a
+    pocket is looked into from the reachable free cell that sees the most of its hidden sand
+    ``pocket_view_range`` m away in a straight line, not from the cheapest cell beside it.
 
     Stopping rule: with every sample in, exploring stops once the map has grown by less than
     ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
@@ -227,6 +230,8 @@ class ExplorerAutopilot(RoverAutopilot):
     pocket_nav: float = 10.0
     pocket_detour: float | None = None  # off (see "Pockets on the way")
     pocket_settled: float = 6.0
+    pocket_view: bool = False  # off (README: "The search's budget and its looks")
+    pocket_view_range: tuple[float, float] = (1.5, 4.0)  # m
     rock_reach: float = 5.0
     home_by: float | None = None
     home_speed: float = 3.0
@@ -281,6 +286,7 @@ class ExplorerAutopilot(RoverAutopilot):
         # (the search goal beside a pocket, the point (x, y) m to look at from there) while one
         # is searched (see _plan), else None
         self._pocket_look: tuple[tuple[int, int], tuple[float, float]] | None = None
+        self._pockets: np.ndarray | None = None  # the pockets' cells at the last search plan
         self.pocket_looks = 0  # pockets looked into
         self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
         self.go_home_reason: str | None = None
@@ -938,7 +944,7 @@ class ExplorerAutopilot(RoverAutopilot):
             # A pocket close by, in a part of the map already explored (no frontier within
             # pocket_settled m), while exploring: looked into now, not on a trip back once the
             # map is done.
-            beside, sand = self._pocket_cells(grid)
+            beside, sand, self._pockets = self._pocket_cells(grid)
             beside &= costs <= self.pocket_detour
             if beside.any():
                 beside &= ndimage.distance_transform_edt(~cells) > self.pocket_settled
@@ -980,7 +986,7 @@ class ExplorerAutopilot(RoverAutopilot):
                         self._set_path((px, py), tick)
                         return
                 if not fronts:
-                    beside, sand = self._pocket_cells(grid)
+                    beside, sand, self._pockets = self._pocket_cells(grid)
                     fronts = frontier_clusters(beside, costs, pose=pose,
                                                turn_weight=self.turn_weight, window=grid.window)
                     pocket = bool(fronts)
@@ -1020,9 +1026,15 @@ class ExplorerAutopilot(RoverAutopilot):
             if self.goal is None or math.hypot(chosen.goal[0] - self.goal[0],
                                                chosen.goal[1] - self.goal[1]) > 3.0:
                 self.goal_since, self._goal_left = tick, math.inf
-        self._set_path(chosen.goal, tick)
+        goal, point = chosen.goal, None
         if pocket:
-            self._pocket_look = (chosen.goal, self._pocket_point(chosen.goal, sand))
+            if self.pocket_view and self._pockets is not None:
+                goal, point = self._pocket_view(chosen, sand, self._pockets, grid, costs)
+            if point is None:
+                point = self._pocket_point(goal, sand)
+        self._set_path(goal, tick)
+        if pocket:
+            self._pocket_look = (goal, point)
 
     def _look_closer(self, tick: int, pose) -> bool:
         """Start the second round of exploring, every sample in (see the class), and plan it;
@@ -1099,8 +1111,9 @@ class ExplorerAutopilot(RoverAutopilot):
         out[w] = free & ndimage.binary_dilation(foot, structure=EIGHT) & ~self.exhausted[w]
         return out
 
-    def _pocket_cells(self, grid) -> tuple[np.ndarray, np.ndarray]:
-        """(free cells beside a pocket, the pockets' hidden sand), bool ``[y, x]``.
+    def _pocket_cells(self, grid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(free cells beside a pocket, the pockets' hidden sand, the pockets' cells), bool
+        ``[y, x]``.
 
         Hidden: a cell not free that no level frame has shown in plain view from within
         ``EvidenceGrid.close_range`` m (``seen_clear`` under ``search_seen``: seen from close
@@ -1114,8 +1127,9 @@ class ExplorerAutopilot(RoverAutopilot):
         any pocket."""
         beside = np.zeros(grid.free.shape, bool)
         hidden_sand = np.zeros(grid.free.shape, bool)
+        pockets = np.zeros(grid.free.shape, bool)
         if grid.window is None:  # nothing free
-            return beside, hidden_sand
+            return beside, hidden_sand, pockets
         k = self.pocket_depth + 1
         rows, cols = grid.window
         w = (slice(max(rows.start - k, 0), rows.stop + k),
@@ -1131,8 +1145,45 @@ class ExplorerAutopilot(RoverAutopilot):
         held = np.unique(labels[found & hidden & sand])
         found = np.isin(labels, held[held > 0])
         hidden_sand[w] = found & hidden & sand
+        pockets[w] = found
         beside[w] = free & ndimage.binary_dilation(found, structure=EIGHT) & ~self.exhausted[w]
-        return beside, hidden_sand
+        return beside, hidden_sand, pockets
+
+    def _pocket_view(self, chosen, sand: np.ndarray, pockets: np.ndarray, grid,
+                     costs: np.ndarray) -> tuple[tuple[int, int], tuple[float, float] | None]:
+        """(goal (x, y), point (x, y) m to look at) for a look into the pocket beside search
+        goal ``chosen.goal`` (``pocket_view``): the pocket's hidden sand (``sand``) within 4 m
+        of that goal is looked at from the reachable free cell that sees the most of it
+        between ``pocket_view_range`` m (a straight line through free cells and the pockets'
+        own, ``pockets``, only), ties to the cheaper; the point is the mean of the sand it
+        sees. The cheapest cell beside a notch often looks at its side wall, not into it, or
+        is too close for the camera (generate(2718), seed 5: a look from 3.4 m south of a
+        sample in a notch that opens east). (chosen.goal, None) when no cell sees any."""
+        gx, gy = chosen.goal
+        ys, xs = np.nonzero(sand)
+        keep = np.hypot(xs - gx, ys - gy) <= 4.0
+        ys, xs = ys[keep], xs[keep]
+        if len(ys) == 0:
+            return chosen.goal, None
+        near, far = self.pocket_view_range
+        r = int(math.ceil(far)) + 1
+        y0, y1 = max(int(ys.min()) - r, 0), min(int(ys.max()) + r + 1, sand.shape[0])
+        x0, x1 = max(int(xs.min()) - r, 0), min(int(xs.max()) + r + 1, sand.shape[1])
+        passable = grid.free | pockets
+        cy, cx = np.nonzero(grid.free[y0:y1, x0:x1] & np.isfinite(costs[y0:y1, x0:x1]) &
+                            ~self.exhausted[y0:y1, x0:x1])
+        best, best_key = None, (0, 0.0)
+        for y, x in zip(cy + y0, cx + x0):
+            d = np.hypot(xs - x, ys - y)
+            seen = [i for i in np.flatnonzero((d >= near) & (d <= far))
+                    if _line_clear(passable, x, y, xs[i], ys[i])]
+            key = (len(seen), -float(costs[y, x]))
+            if seen and key > best_key:
+                best, best_key = ((int(x), int(y)), seen), key
+        if best is None:
+            return chosen.goal, None
+        goal, seen = best
+        return goal, (float(xs[seen].mean()) + 0.5, float(ys[seen].mean()) + 0.5)
 
     @staticmethod
     def _pocket_point(goal: tuple[int, int], sand: np.ndarray) -> tuple[float, float]:
@@ -1236,3 +1287,13 @@ class ExplorerAutopilot(RoverAutopilot):
         steer = clamp(1.2 * bearing, -MAX_STEER, MAX_STEER)
         throttle, brake = self.follower.speed_command(speed, target)
         return Command(throttle, brake, steer)
+
+
+def _line_clear(passable: np.ndarray, x0: int, y0: int, x1: int, y1: int, step: float = 0.25) -> bool:
+    """Whether the straight line between the centres of cells (x0, y0) and (x1, y1) runs
+    through ``passable`` cells only (bool ``[y, x]``), sampled every ``step`` cells."""
+    n = max(int(math.hypot(x1 - x0, y1 - y0) / step), 1)
+    f = np.linspace(0.0, 1.0, n + 1)
+    cx = (x0 + 0.5 + f * (x1 - x0)).astype(int)
+    cy = (y0 + 0.5 + f * (y1 - y0)).astype(int)
+    return bool(passable[cy, cx].all())

@@ -9,7 +9,7 @@ import pytest
 from conftest import UDACITY, requires_udacity
 
 import perception
-from explorer import control, ground, mapping, planning, recovery
+from explorer import autopilot as explorer_autopilot, control, ground, mapping, planning, recovery
 from explorer.autopilot import ExplorerAutopilot, FrameClock
 from explorer.control import PurePursuit
 from supporting_functions import WORLD_SIZE, map_statistics
@@ -898,6 +898,45 @@ def test_the_search_looks_into_a_pocket_of_sand_no_frame_showed_in_plain_view():
         bare._plan(5, (7.5, 10.5, 90.0))
         assert not bare._pocket_cells(bare._grid_costs)[1].any()
         assert bare.mode == "home" and bare.go_home_reason == "no frontier left, searched"
+
+
+def test_pocket_view_looks_into_a_notch_from_where_the_camera_sees_its_sand():
+    """``pocket_view`` (off by default, issue #16): generate(2718), seed 5 lost a sample in a
+    notch that opens east, looked at from the cheapest cell beside it, 3.4 m south, where its
+    side wall hid it. With ``pocket_view`` the look is from the reachable free cell that sees
+    the most of the pocket's hidden sand 1.5-4 m away along a line through free cells; a
+    boulder on that line hides it."""
+    def room(boulder: bool = False, **options) -> ExplorerAutopilot:
+        pilot = _pilot(fps=10.0, **options)
+        pilot.rover.sample_count = 1
+        g = pilot.grid
+        g.nav[5:16, 5:16] = 1000  # a fully known room
+        g.seen_near[:, :] = g.seen_close[:, :] = g.seen_clear[:, :] = 1000
+        g.obs[5:16, 16:19] = 3000  # its east wall, seen in plain view...
+        g.seen_clear[12, 16] = 0  # ...but for a notch one cell deep, never in plain view,
+        g.nav[12, 16] = 30  # with sand glimpsed in it
+        if boulder:  # a boulder west of the notch, all along the room's middle rows
+            g.nav[10:15, 13], g.obs[10:15, 13] = 0, 3000
+        g._navigable = g._navigable_loose = g._obstacle = None
+        return pilot
+
+    plain = room()
+    plain._plan(5, (7.5, 6.5, 90.0))
+    assert plain.searching and plain._pocket_look == (plain.goal, (16.5, 12.5))
+    assert max(abs(plain.goal[0] - 16), abs(plain.goal[1] - 12)) == 1  # right beside it
+    viewed = room(pocket_view=True)
+    viewed._plan(5, (7.5, 6.5, 90.0))
+    assert viewed.searching and viewed._pocket_look == (viewed.goal, (16.5, 12.5))
+    gx, gy = viewed.goal
+    assert 1.5 <= math.hypot(16 - gx, 12 - gy) <= 4.0
+    assert viewed._grid_costs.free[gy, gx]
+    assert explorer_autopilot._line_clear(viewed._grid_costs.free | viewed._pockets, gx, gy, 16, 12)
+    hidden = room(boulder=True, pocket_view=True)
+    hidden._plan(5, (7.5, 6.5, 90.0))
+    hx, hy = hidden.goal
+    assert hx > 13  # not from behind the boulder
+    assert not explorer_autopilot._line_clear(hidden._grid_costs.free | hidden._pockets,
+                                              12, 12, 16, 12)
 
 
 def test_no_way_home_clears_the_blocked_marks_then_gets_as_close_as_the_map_allows():
