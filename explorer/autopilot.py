@@ -45,10 +45,13 @@ from .control import MAX_STEER, Command, PurePursuit, clamp, to_rover_frame
 from .ground import wrap_degrees
 from .mapping import EvidenceGrid, Rock
 from .planning import (EIGHT, PathPlanner, cost_grid, frontier_cells, frontier_clusters, length_from,
-                       nearest_point)
+                       line_of_sight, nearest_point)
 from .recovery import Recovery, StuckDetector, cells_ahead
 
 log = logging.getLogger(__name__)
+
+#: m: a pocket's hidden sand this near a search goal beside it is what a look there is for
+POCKET_NEAR = 4.0
 
 
 class FrameClock:
@@ -220,7 +223,7 @@ class ExplorerAutopilot(RoverAutopilot):
     min_frontier: int = 3
     stale_after: float = 60.0
     stale_gain: float = 0.01
-    pays_first_round: bool = False  # every sample in: round 1 too visits only frontiers that pay (off: README)
+    pays_first_round: bool = False  # round 1 too only frontiers that pay (off: see the class)
     stale_area: int = 25
     area_per_metre: float = 0.1
     behind_radius: float = 10.0  # m; 6 m missed a region 6 m down a 2 m passage (generate(3301), seed 4)
@@ -286,7 +289,6 @@ class ExplorerAutopilot(RoverAutopilot):
         # (the search goal beside a pocket, the point (x, y) m to look at from there) while one
         # is searched (see _plan), else None
         self._pocket_look: tuple[tuple[int, int], tuple[float, float]] | None = None
-        self._pockets: np.ndarray | None = None  # the pockets' cells at the last search plan
         self.pocket_looks = 0  # pockets looked into
         self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
         self.go_home_reason: str | None = None
@@ -939,12 +941,13 @@ class ExplorerAutopilot(RoverAutopilot):
             fronts = [f for f in fronts if self.pays(f)]
         if not fronts and self.rover.sample_count == 0 and self._look_closer(tick, pose):
             return
-        pocket, sand = False, None  # searching a pocket (below), its hidden sand
+        # searching a pocket (below), the pockets' hidden sand and their cells
+        pocket, sand, pockets = False, None, None
         if fronts and self.pocket_detour is not None and self.rover.sample_count > 0:
             # A pocket close by, in a part of the map already explored (no frontier within
             # pocket_settled m), while exploring: looked into now, not on a trip back once the
             # map is done.
-            beside, sand, self._pockets = self._pocket_cells(grid)
+            beside, sand, pockets = self._pocket_cells(grid)
             beside &= costs <= self.pocket_detour
             if beside.any():
                 beside &= ndimage.distance_transform_edt(~cells) > self.pocket_settled
@@ -986,7 +989,7 @@ class ExplorerAutopilot(RoverAutopilot):
                         self._set_path((px, py), tick)
                         return
                 if not fronts:
-                    beside, sand, self._pockets = self._pocket_cells(grid)
+                    beside, sand, pockets = self._pocket_cells(grid)
                     fronts = frontier_clusters(beside, costs, pose=pose,
                                                turn_weight=self.turn_weight, window=grid.window)
                     pocket = bool(fronts)
@@ -1028,8 +1031,8 @@ class ExplorerAutopilot(RoverAutopilot):
                 self.goal_since, self._goal_left = tick, math.inf
         goal, point = chosen.goal, None
         if pocket:
-            if self.pocket_view and self._pockets is not None:
-                goal, point = self._pocket_view(chosen, sand, self._pockets, grid, costs)
+            if self.pocket_view:
+                goal, point = self._pocket_view(chosen, sand, pockets, grid, costs)
             if point is None:
                 point = self._pocket_point(goal, sand)
         self._set_path(goal, tick)
@@ -1152,8 +1155,8 @@ class ExplorerAutopilot(RoverAutopilot):
     def _pocket_view(self, chosen, sand: np.ndarray, pockets: np.ndarray, grid,
                      costs: np.ndarray) -> tuple[tuple[int, int], tuple[float, float] | None]:
         """(goal (x, y), point (x, y) m to look at) for a look into the pocket beside search
-        goal ``chosen.goal`` (``pocket_view``): the pocket's hidden sand (``sand``) within 4 m
-        of that goal is looked at from the reachable free cell that sees the most of it
+        goal ``chosen.goal`` (``pocket_view``): the pocket's hidden sand (``sand``) within
+        ``POCKET_NEAR`` m of that goal is looked at from the reachable free cell that sees the most of it
         between ``pocket_view_range`` m (a straight line through free cells and the pockets'
         own, ``pockets``, only), ties to the cheaper; the point is the mean of the sand it
         sees. The cheapest cell beside a notch often looks at its side wall, not into it, or
@@ -1161,7 +1164,7 @@ class ExplorerAutopilot(RoverAutopilot):
         sample in a notch that opens east). (chosen.goal, None) when no cell sees any."""
         gx, gy = chosen.goal
         ys, xs = np.nonzero(sand)
-        keep = np.hypot(xs - gx, ys - gy) <= 4.0
+        keep = np.hypot(xs - gx, ys - gy) <= POCKET_NEAR
         ys, xs = ys[keep], xs[keep]
         if len(ys) == 0:
             return chosen.goal, None
@@ -1169,30 +1172,33 @@ class ExplorerAutopilot(RoverAutopilot):
         r = int(math.ceil(far)) + 1
         y0, y1 = max(int(ys.min()) - r, 0), min(int(ys.max()) + r + 1, sand.shape[0])
         x0, x1 = max(int(xs.min()) - r, 0), min(int(xs.max()) + r + 1, sand.shape[1])
-        passable = grid.free | pockets
         cy, cx = np.nonzero(grid.free[y0:y1, x0:x1] & np.isfinite(costs[y0:y1, x0:x1]) &
                             ~self.exhausted[y0:y1, x0:x1])
-        best, best_key = None, (0, 0.0)
-        for y, x in zip(cy + y0, cx + x0):
-            d = np.hypot(xs - x, ys - y)
-            seen = [i for i in np.flatnonzero((d >= near) & (d <= far))
-                    if _line_clear(passable, x, y, xs[i], ys[i])]
-            key = (len(seen), -float(costs[y, x]))
-            if seen and key > best_key:
-                best, best_key = ((int(x), int(y)), seen), key
-        if best is None:
+        cy, cx = cy + y0, cx + x0
+        blocks = ~(grid.free | pockets)
+        d = np.hypot(xs[None, :] - cx[:, None], ys[None, :] - cy[:, None])  # (cells, sand)
+        sees = (d >= near) & (d <= far)
+        for j in range(len(xs)):  # of the cells in range of each sand cell, those in sight
+            i = np.flatnonzero(sees[:, j])
+            if len(i):
+                sees[i, j] = line_of_sight(cx[i] + 0.5, cy[i] + 0.5, xs[j] + 0.5, ys[j] + 0.5,
+                                           blocks)
+        counts = sees.sum(axis=1)
+        if not counts.any():
             return chosen.goal, None
-        goal, seen = best
-        return goal, (float(xs[seen].mean()) + 0.5, float(ys[seen].mean()) + 0.5)
+        best = np.lexsort((costs[cy, cx], -counts))[0]  # the most sand seen, then the cheapest
+        seen = sees[best]
+        return (int(cx[best]), int(cy[best])), (float(xs[seen].mean()) + 0.5,
+                                                float(ys[seen].mean()) + 0.5)
 
     @staticmethod
     def _pocket_point(goal: tuple[int, int], sand: np.ndarray) -> tuple[float, float]:
         """The point (x, y) m to look at from search goal ``goal`` (x, y) beside a pocket: the
-        mean of the pocket's hidden sand (``sand``, bool ``[y, x]``) within 4 m of the goal,
-        else its nearest cell's centre."""
+        mean of the pocket's hidden sand (``sand``, bool ``[y, x]``) within ``POCKET_NEAR`` m of
+        the goal, else its nearest cell's centre."""
         ys, xs = np.nonzero(sand)
         d = np.hypot(xs - goal[0], ys - goal[1])
-        near = d <= 4.0
+        near = d <= POCKET_NEAR
         if not near.any():
             near = d == d.min()
         return float(xs[near].mean()) + 0.5, float(ys[near].mean()) + 0.5
@@ -1287,13 +1293,3 @@ class ExplorerAutopilot(RoverAutopilot):
         steer = clamp(1.2 * bearing, -MAX_STEER, MAX_STEER)
         throttle, brake = self.follower.speed_command(speed, target)
         return Command(throttle, brake, steer)
-
-
-def _line_clear(passable: np.ndarray, x0: int, y0: int, x1: int, y1: int, step: float = 0.25) -> bool:
-    """Whether the straight line between the centres of cells (x0, y0) and (x1, y1) runs
-    through ``passable`` cells only (bool ``[y, x]``), sampled every ``step`` cells."""
-    n = max(int(math.hypot(x1 - x0, y1 - y0) / step), 1)
-    f = np.linspace(0.0, 1.0, n + 1)
-    cx = (x0 + 0.5 + f * (x1 - x0)).astype(int)
-    cy = (y0 + 0.5 + f * (y1 - y0)).astype(int)
-    return bool(passable[cy, cx].all())

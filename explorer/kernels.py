@@ -111,8 +111,8 @@ def add_votes(gx, gy, dist, pixels, nav, obstacles, x, y, c, s, reach, size,
     ``obs_shadowed`` too (a (size, size) float32 grid, summed like the others; scratch row 5).
     A pixel of any class within ``close_range`` m and no farther than ``clear_margin`` m
     beyond the nearest obstacle pixel of its bin adds +1 to ``seen_clear`` (scratch row 6):
-    its cell was in plain view from close, not behind an obstacle's face. ``shadow_margin`` ``inf``: no shadows (``seen_clear`` counts as
-    ``seen_close``).
+    its cell was in plain view from close, not behind an obstacle's face. ``shadow_margin``
+    ``inf``: no shadows (``seen_clear`` counts as ``seen_close``).
     """
     shadows = shadow_margin < np.inf
     if shadows:

@@ -9,7 +9,7 @@ import pytest
 from conftest import UDACITY, requires_udacity
 
 import perception
-from explorer import autopilot as explorer_autopilot, control, ground, mapping, planning, recovery
+from explorer import control, ground, mapping, planning, recovery
 from explorer.autopilot import ExplorerAutopilot, FrameClock
 from explorer.control import PurePursuit
 from supporting_functions import WORLD_SIZE, map_statistics
@@ -930,13 +930,18 @@ def test_pocket_view_looks_into_a_notch_from_where_the_camera_sees_its_sand():
     gx, gy = viewed.goal
     assert 1.5 <= math.hypot(16 - gx, 12 - gy) <= 4.0
     assert viewed._grid_costs.free[gy, gx]
-    assert explorer_autopilot._line_clear(viewed._grid_costs.free | viewed._pockets, gx, gy, 16, 12)
+
+    def in_sight(pilot, x: int, y: int) -> bool:  # the notch from cell (x, y)
+        blocks = ~(pilot._grid_costs.free | pilot._pocket_cells(pilot._grid_costs)[2])
+        return bool(planning.line_of_sight(np.array([x + 0.5]), np.array([y + 0.5]),
+                                           16.5, 12.5, blocks)[0])
+
+    assert in_sight(viewed, gx, gy)
     hidden = room(boulder=True, pocket_view=True)
     hidden._plan(5, (7.5, 6.5, 90.0))
     hx, hy = hidden.goal
     assert hx > 13  # not from behind the boulder
-    assert not explorer_autopilot._line_clear(hidden._grid_costs.free | hidden._pockets,
-                                              12, 12, 16, 12)
+    assert in_sight(hidden, hx, hy) and not in_sight(hidden, 12, 12)
 
 
 def test_no_way_home_clears_the_blocked_marks_then_gets_as_close_as_the_map_allows():
