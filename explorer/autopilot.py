@@ -182,6 +182,14 @@ class ExplorerAutopilot(RoverAutopilot):
     pocket is looked into from the reachable free cell that sees the most of its hidden sand
     ``pocket_view_range`` m away in a straight line, not from the cheapest cell beside it.
 
+    Far sightings (with ``EvidenceGrid.far_range`` set; off by default, see the README's "Far
+    sightings"): a sample glimpsed only past ``rock_range`` (its gold in the camera from 7-14
+    m, never 3 pixels of it nearer: a sample in a notch seen through its mouth) is a far
+    sighting; while samples are missing the rover drives to look at it from close
+    (``_far_rock_trip``: within ``far_detour`` of path cost while frontiers remain, any
+    reachable once none is left, at most ``far_attempts`` trips), and a rock there is then
+    catalogued and collected as any other.
+
     Stopping rule: with every sample in, exploring stops once the map has grown by less than
     ``stale_gain`` for ``stale_after`` s and no frontier pays for its trip: a frontier pays
     when the unknown area behind it (``planning.unknown_behind``, within ``behind_radius`` m)
@@ -235,6 +243,10 @@ class ExplorerAutopilot(RoverAutopilot):
     pocket_settled: float = 6.0
     pocket_view: bool = False  # off (README: "The search's budget and its looks")
     pocket_view_range: tuple[float, float] = (1.5, 4.0)  # m
+    far_detour: float = 40.0  # path cost: a far sighting this cheap is looked at while exploring
+    far_look: float = 6.0  # m: a far sighting seen from this near, within far_look_angle, is done
+    far_look_angle: float = 30.0  # deg
+    far_attempts: int = 2  # trips to a far sighting before it is given up
     rock_reach: float = 5.0
     home_by: float | None = None
     home_speed: float = 3.0
@@ -290,6 +302,8 @@ class ExplorerAutopilot(RoverAutopilot):
         # is searched (see _plan), else None
         self._pocket_look: tuple[tuple[int, int], tuple[float, float]] | None = None
         self.pocket_looks = 0  # pockets looked into
+        self._far_target: Rock | None = None  # the far sighting driven to (_far_rock_trip)
+        self.far_trips = 0  # trips to far sightings begun
         self._gain_ref: tuple[int, int] | None = None  # (tick, navigable cells) of the last gain
         self.go_home_reason: str | None = None
         self.went_home_at: float | None = None  # s
@@ -379,6 +393,8 @@ class ExplorerAutopilot(RoverAutopilot):
             else round(self.home_path_m_at_leaving, 2),
             "searched": self.searched,
             "pocket_looks": self.pocket_looks,
+            "far_sightings": len(self.grid.far_rocks.rocks),
+            "far_trips": self.far_trips,
             "close_looks_at": None if self.close_looks_at is None else round(self.close_looks_at, 2),
             "rocks_seen": len(self.grid.rocks.rocks),
             "rocks_abandoned": sum(r.state == "abandoned" for r in self.grid.rocks.rocks),
@@ -577,7 +593,8 @@ class ExplorerAutopilot(RoverAutopilot):
                     self.asked_by = "pocket look" if self._looking_into_pocket() else "look"
                     self.path = None
                     return Command(0.0, 1.5, 0.0, True), False
-                self._exhaust(self.goal, 2.5)
+                if not self._far_trip_over(self.goal):
+                    self._exhaust(self.goal, 2.5)
                 self.goal, self.path = None, None
                 self.last_plan = -10 ** 9
                 self.asked_by = "wait"
@@ -683,7 +700,8 @@ class ExplorerAutopilot(RoverAutopilot):
             return Command(0.0, 0.0, math.copysign(MAX_STEER, off), True)
         self.look = None
         if self.mode == "explore":
-            self._exhaust(goal, 2.5)
+            if not self._far_trip_over(goal):
+                self._exhaust(goal, 2.5)
             self.goal, self.path = None, None
             self.last_plan = -10 ** 9
         return None
@@ -941,6 +959,8 @@ class ExplorerAutopilot(RoverAutopilot):
             fronts = [f for f in fronts if self.pays(f)]
         if not fronts and self.rover.sample_count == 0 and self._look_closer(tick, pose):
             return
+        if self.rover.sample_count > 0 and self._far_rock_trip(grid, pose, tick, bool(fronts)):
+            return
         # searching a pocket (below), the pockets' hidden sand and their cells
         pocket, sand, pockets = False, None, None
         if fronts and self.pocket_detour is not None and self.rover.sample_count > 0:
@@ -1055,6 +1075,75 @@ class ExplorerAutopilot(RoverAutopilot):
         ``stale_area`` plus ``area_per_metre`` per metre of path cost to it."""
         return front.behind is not None and \
             front.behind >= self.stale_area + self.area_per_metre * front.cost
+
+    def _far_rock_trip(self, grid, pose, tick: int, exploring: bool) -> bool:
+        """Drive to look at the cheapest far sighting left (``EvidenceGrid.far_rocks``, with
+        ``EvidenceGrid.far_range`` set; none otherwise) and return True; False when there is
+        none to visit.
+
+        A far sighting is done once a rock is catalogued near it (within 3 m, or half the
+        range it was seen from: its range is the uncertain part, 6 m off from 12 m in
+        generate(1013), seed 7), once the rover has looked
+        at it from within ``far_look`` m (it lay within ``far_look_angle`` of the nose: a
+        rock there would be within ``rock_range`` and catalogued), or after ``far_attempts``
+        trips. While frontiers remain (``exploring``) only one within ``far_detour`` of path
+        cost is visited; once none is left, any reachable. The trip ends at a free cell with
+        a clear line to it within ``far_look`` m, and the rover turns to face it on arrival
+        (as into a pocket, see ``_pocket_yaw``)."""
+        target, self._far_target = self._far_target, None
+        if target is not None and self._pocket_look is not None and \
+                self._pocket_look[1] == (target.x, target.y):
+            self._pocket_look = None  # that trip is over (planned again below if not)
+        far = self.grid.far_rocks.pending(min_sightings=1)
+        if not far:
+            return False
+        x, y, yaw = pose
+        best, best_score = None, math.inf
+        for hint in far:
+            rocks = self.grid.rocks.rocks
+            if any(r.distance(hint.x, hint.y) <= max(3.0, hint.last_range / 2.0) for r in rocks):
+                hint.state = "abandoned"
+                continue
+            d = hint.distance(x, y)
+            bearing = math.degrees(math.atan2(hint.y - y, hint.x - x))
+            if d <= self.far_look and abs(wrap_degrees(bearing - yaw)) <= self.far_look_angle:
+                hint.state = "abandoned"
+                continue
+            if hint.attempts >= self.far_attempts:
+                hint.state = "abandoned"
+                continue
+            free = grid.free & ~self.exhausted
+            cell = self.planner.best_cell_near(hint.x, hint.y, self.far_look - 1.5, free,
+                                               sight=self.grid.obstacle, sight_slack=1.0) or \
+                self.planner.best_cell_near(hint.x, hint.y, self.far_look - 1.5, free)
+            if cell is None:
+                continue
+            cost = self.planner.cost_to(cell)
+            if (not exploring or cost <= self.far_detour) and cost < best_score:
+                best, best_score = (hint, cell), cost
+        if best is None:
+            return False
+        hint, cell = best
+        if hint is not target:
+            hint.attempts += 1
+            self.far_trips += 1
+        if self.goal is None or math.hypot(cell[0] - self.goal[0], cell[1] - self.goal[1]) > 3.0:
+            self.goal_since, self._goal_left = tick, math.inf
+        self._far_target = hint
+        self._set_path(cell, tick)
+        self._pocket_look = (cell, (hint.x, hint.y))
+        return True
+
+    def _far_trip_over(self, goal: tuple[int, int]) -> bool:
+        """Whether ``goal`` (x, y), reached or given up, ended a trip to a far sighting
+        (``_far_rock_trip``): then that sighting is done, and the cells round the goal are
+        not marked explored (the trip was for the sighting, not for a frontier there)."""
+        far = self._far_target
+        if far is None or self._pocket_look is None or self._pocket_look[0] != goal:
+            return False
+        far.state = "abandoned"
+        self._far_target = self._pocket_look = None
+        return True
 
     def _shadow_fronts(self, grid, costs: np.ndarray, pose) -> list:
         """Frontiers of sand glimpsed in the shadow of obstacles (``EvidenceGrid.known(shadows=True)``),

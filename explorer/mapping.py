@@ -163,7 +163,12 @@ class EvidenceGrid:
     that makes it navigable on the world map reported and scored (the sand at a wall foot is
     often half in the wall's shade; planning keeps the stricter rule, so paths keep their
     clearance). ``min_pixels``: votes needed before a cell is decided either way.
-    ``rock_range``: m, rock pixels farther than this are not used. ``seen_near`` / ``seen_close``
+    ``rock_range``: m, rock pixels farther than this are not used for ``rocks``.
+    ``far_range`` (None, the default: off): m, a frame with no sighting within ``rock_range``
+    but ``rock_min_pixels`` rock pixels within this is a far sighting, kept apart in
+    ``far_rocks`` (merged within ``far_merge`` m): a sample glimpsed past ``rock_range``, its
+    bearing good, its range to a few metres (a pixel is ~0.5 deg, a tenth of a degree of
+    depression at 12 m), something to drive closer to, not a rock to collect. ``seen_near`` / ``seen_close``
     count the pixels from within ``near_range`` / ``close_range`` m (what is known closely
     enough to stop exploring it / to have looked for samples there). ``glimpse_pixels``: a cell
     not navigable with this many navigable votes or more (sand glimpsed, e.g. a passage seen
@@ -191,6 +196,7 @@ class EvidenceGrid:
                  half_min_pixels: float = 5.0, half_ratio: float = 0.15,
                  shadow_margin: float = 1.0, shadow_bin: float = 1.0,
                  clear_margin: float | None = None,
+                 far_range: float | None = None, far_merge: float = 4.0,
                  projection=None) -> None:
         self.size = size
         self.max_range = max_range
@@ -225,6 +231,8 @@ class EvidenceGrid:
         self.half_nav = np.zeros((2 * size, 2 * size), np.float32)
         self.half_obs = np.zeros((2 * size, 2 * size), np.float32)
         self.rocks = RockCatalog()
+        self.far_range = far_range
+        self.far_rocks = RockCatalog(merge_radius=far_merge)  # far sightings (see far_range)
         self.frames_used = 0
         self.frames_rejected = 0
         self._navigable: np.ndarray | None = None
@@ -250,7 +258,11 @@ class EvidenceGrid:
                                               within=max(self.max_range, self.rock_range))
         c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
         if is_level(pitch, roll, self.rock_max_tilt):
-            self._add_rock(x, y, c, s, gx, gy, dist, rock, tick)
+            if not self._add_rock(x, y, c, s, gx, gy, dist, rock, tick, self.rock_range, self.rocks) \
+                    and self.far_range is not None and self.far_range > self.rock_range \
+                    and rock.any():
+                fx, fy, fdist = self.projection.ground(pitch, roll, within=self.far_range)
+                self._add_rock(x, y, c, s, fx, fy, fdist, rock, tick, self.far_range, self.far_rocks)
         if not is_level(pitch, roll, self.max_tilt):
             self.frames_rejected += 1
             return False
@@ -291,12 +303,13 @@ class EvidenceGrid:
         return self._bins[2], self._bins[3], float(self.shadow_margin)
 
     def _add_rock(self, x: float, y: float, c: float, s: float, gx: np.ndarray, gy: np.ndarray,
-                  dist: np.ndarray, rock: np.ndarray, tick: int) -> None:
-        # the rock pixels within rock_range m: how many, and the first of the nearest
-        count, i = nearest_rock_pixel(_flat_mask(rock), self.projection.pixels, dist,
-                                      float(self.rock_range))
+                  dist: np.ndarray, rock: np.ndarray, tick: int, within: float,
+                  catalog: RockCatalog) -> bool:
+        """The frame's sighting into ``catalog`` when it has ``rock_min_pixels`` rock pixels
+        within ``within`` m (the nearest of them: the rock's foot); returns whether it had."""
+        count, i = nearest_rock_pixel(_flat_mask(rock), self.projection.pixels, dist, float(within))
         if count < self.rock_min_pixels or i < 0:
-            return
+            return False
         # The nearest pixel is the rock's foot; its centre is a little farther (~0.08 m).
         d = float(dist[i])
         k = (d + 0.08) / d if d > 0 else 1.0
@@ -304,7 +317,8 @@ class EvidenceGrid:
         fx, fy = ox + (float(gx[i]) - ox) * k, float(gy[i]) * k
         wx, wy = x + c * fx - s * fy, y + s * fx + c * fy
         # The ground point's error grows with distance squared (pitch): weigh by 1 / d^2.
-        self.rocks.add(wx, wy, tick, weight=1.0 / (0.3 + d) ** 2, distance=d)
+        catalog.add(wx, wy, tick, weight=1.0 / (0.3 + d) ** 2, distance=d)
+        return True
 
     # ------------------------------------------------------------------ decisions
     @property

@@ -168,6 +168,34 @@ def test_the_ground_just_behind_a_boulders_foot_is_not_in_plain_view():
         assert np.array_equal(getattr(margin, name), getattr(tight, name)), name
 
 
+def test_a_sample_glimpsed_past_rock_range_is_a_far_sighting_not_a_rock():
+    """generate(1013), seed 0 came home with 5 of 6: the camera showed the lost sample's gold
+    in 75 frames from 7.4-11.5 m, never 3 pixels of it within ``rock_range`` (7 m), so it was
+    never catalogued (issue #16). With ``far_range`` such a frame is a far sighting, kept apart
+    from the rocks (its range is only good to a few metres); without it, nothing. A sample
+    within ``rock_range`` is a rock, not a far sighting."""
+    def frame(point: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        nav = (perception.FOV_MASK > 0).astype(np.uint8)
+        rock = np.zeros_like(nav)
+        row, col = _topdown_pixel(point)
+        rock[row - 1:row + 2, col - 1:col + 2] = 1  # a few pixels: a sample's foot and face
+        return nav, np.zeros_like(nav), rock
+
+    off, on = mapping.EvidenceGrid(), mapping.EvidenceGrid(far_range=14.0)
+    for grid in (off, on):
+        grid.update((100.0, 100.0), 0.0, 0.0, 0.0, *frame((10.0, 1.0)), tick=3)
+    assert not off.rocks.rocks and not off.far_rocks.rocks
+    assert not on.rocks.rocks and len(on.far_rocks.rocks) == 1
+    far = on.far_rocks.rocks[0]
+    assert far.distance(110.0, 101.0) < 0.7 and 9.0 < far.last_range < 10.5
+    near = mapping.EvidenceGrid(far_range=14.0)
+    near.update((100.0, 100.0), 0.0, 0.0, 0.0, *frame((5.0, 1.0)), tick=3)
+    assert len(near.rocks.rocks) == 1 and not near.far_rocks.rocks
+    # the votes do not depend on it
+    for name in ("seen", "seen_near", "nav", "obs", "obs_shadowed", "seen_clear"):
+        assert np.array_equal(getattr(off, name), getattr(on, name)), name
+
+
 def test_the_reported_map_takes_wall_foot_sand_that_planning_keeps_clear_of():
     """A cell with 1 navigable view in 3 (sand half in a wall's shade): navigable on the world
     map reported and scored (map_ratio 0.25), not for planning (nav_ratio 0.4)."""
@@ -942,6 +970,51 @@ def test_pocket_view_looks_into_a_notch_from_where_the_camera_sees_its_sand():
     hx, hy = hidden.goal
     assert hx > 13  # not from behind the boulder
     assert in_sight(hidden, hx, hy) and not in_sight(hidden, 12, 12)
+
+
+def test_a_far_sighting_is_looked_at_from_close_then_done():
+    """A far sighting (``EvidenceGrid.far_rocks``) while a sample is missing: the rover drives
+    to a free cell within ``far_look`` - 1.5 m of it and faces it there (as into a pocket);
+    once it has looked from within ``far_look`` m, or a rock is catalogued near it, it is done
+    (the search of the wall feet goes on). While frontiers remain, one farther than
+    ``far_detour`` of path cost waits."""
+    def room(**options) -> ExplorerAutopilot:
+        pilot = _pilot(fps=10.0, **options)
+        pilot.rover.sample_count = 1
+        g = pilot.grid
+        g.nav[5:16, 5:26] = 1000  # a fully known room, 21 m east-west
+        g.seen_near[:, :] = g.seen_close[:, :] = g.seen_clear[:, :] = 1000
+        g._navigable = g._navigable_loose = g._obstacle = None
+        g.far_rocks.add(24.0, 12.0, tick=0, distance=11.0)  # glimpsed at the room's east end
+        return pilot
+
+    pilot = room()
+    pilot._plan(5, (7.5, 8.5, 0.0))
+    far = pilot.grid.far_rocks.rocks[0]
+    assert pilot._pocket_look == (pilot.goal, (far.x, far.y)) and pilot.far_trips == 1
+    assert far.distance(pilot.goal[0] + 0.5, pilot.goal[1] + 0.5) <= pilot.far_look - 1.5
+    assert not pilot.searching
+    pilot._plan(10, (7.5, 8.5, 0.0))  # the same trip: not a second attempt
+    assert far.attempts == 1 and pilot.far_trips == 1
+    # arrived and facing it: done, and the search goes on without it
+    gx, gy = pilot.goal
+    pilot._plan(15, (gx + 0.5, gy + 0.5, math.degrees(math.atan2(far.y - gy - 0.5, far.x - gx - 0.5))))
+    assert far.state == "abandoned"
+    assert pilot._pocket_look is None or pilot._pocket_look[1] != (far.x, far.y)
+    # a rock catalogued beside it explains it
+    explained = room()
+    explained.grid.rocks.add(22.5, 12.5, tick=0, distance=3.0)
+    explained.grid.rocks.rocks[0].state = "collected"
+    explained._plan(5, (7.5, 8.5, 0.0))
+    assert explained.grid.far_rocks.rocks[0].state == "abandoned" and explained.far_trips == 0
+    # while exploring, too far a detour waits
+    waiting = room(far_detour=5.0)
+    waiting.grid.seen_near[:, 40:] = 0  # unknown ground east of a passage: a frontier
+    waiting.grid.nav[10:12, 26:40] = 1000
+    waiting.grid._navigable = waiting.grid._navigable_loose = waiting.grid._obstacle = None
+    waiting._plan(5, (7.5, 8.5, 0.0))
+    assert waiting.far_trips == 0 and waiting.goal is not None and waiting.goal[0] >= 38
+    assert waiting.grid.far_rocks.rocks[0].state == "pending"
 
 
 def test_no_way_home_clears_the_blocked_marks_then_gets_as_close_as_the_map_allows():
