@@ -593,10 +593,7 @@ class ExplorerAutopilot(RoverAutopilot):
                     self.asked_by = "pocket look" if self._looking_into_pocket() else "look"
                     self.path = None
                     return Command(0.0, 1.5, 0.0, True), False
-                if not self._far_trip_over(self.goal):
-                    self._exhaust(self.goal, 2.5)
-                self.goal, self.path = None, None
-                self.last_plan = -10 ** 9
+                self._leave_goal(self.goal)
                 self.asked_by = "wait"
                 return Command(0.0, 0.5, 0.0), False
         clearance = self._clearance(pose)
@@ -700,11 +697,17 @@ class ExplorerAutopilot(RoverAutopilot):
             return Command(0.0, 0.0, math.copysign(MAX_STEER, off), True)
         self.look = None
         if self.mode == "explore":
-            if not self._far_trip_over(goal):
-                self._exhaust(goal, 2.5)
-            self.goal, self.path = None, None
-            self.last_plan = -10 ** 9
+            self._leave_goal(goal)
         return None
+
+    def _leave_goal(self, goal: tuple[int, int]) -> None:
+        """Done with ``goal`` (x, y), reached or given up: the cells within 2.5 m are marked
+        explored (unless it ended a far sighting's trip, ``_far_trip_over``) and the next
+        tick plans again."""
+        if not self._far_trip_over(goal):
+            self._exhaust(goal, 2.5)
+        self.goal, self.path = None, None
+        self.last_plan = -10 ** 9
 
     def _wants_motion(self) -> bool:
         c = self.cmd
@@ -1087,9 +1090,9 @@ class ExplorerAutopilot(RoverAutopilot):
         at it from within ``far_look`` m (it lay within ``far_look_angle`` of the nose: a
         rock there would be within ``rock_range`` and catalogued), or after ``far_attempts``
         trips. While frontiers remain (``exploring``) only one within ``far_detour`` of path
-        cost is visited; once none is left, any reachable. The trip ends at a free cell with
-        a clear line to it within ``far_look`` m, and the rover turns to face it on arrival
-        (as into a pocket, see ``_pocket_yaw``)."""
+        cost is visited; once none is left, any reachable. The trip ends at a free cell
+        within ``far_look`` - 1.5 m of it (one with a clear line to it if any), and the rover
+        turns to face it on arrival (as into a pocket, see ``_pocket_yaw``)."""
         target, self._far_target = self._far_target, None
         if target is not None and self._pocket_look is not None and \
                 self._pocket_look[1] == (target.x, target.y):
@@ -1098,9 +1101,10 @@ class ExplorerAutopilot(RoverAutopilot):
         if not far:
             return False
         x, y, yaw = pose
+        rocks = self.grid.rocks.rocks
+        free = grid.free & ~self.exhausted
         best, best_score = None, math.inf
         for hint in far:
-            rocks = self.grid.rocks.rocks
             if any(r.distance(hint.x, hint.y) <= max(3.0, hint.last_range / 2.0) for r in rocks):
                 hint.state = "abandoned"
                 continue
@@ -1112,7 +1116,6 @@ class ExplorerAutopilot(RoverAutopilot):
             if hint.attempts >= self.far_attempts:
                 hint.state = "abandoned"
                 continue
-            free = grid.free & ~self.exhausted
             cell = self.planner.best_cell_near(hint.x, hint.y, self.far_look - 1.5, free,
                                                sight=self.grid.obstacle, sight_slack=1.0) or \
                 self.planner.best_cell_near(hint.x, hint.y, self.far_look - 1.5, free)

@@ -167,8 +167,8 @@ class EvidenceGrid:
     ``far_range`` (None, the default: off): m, a frame with no sighting within ``rock_range``
     but ``rock_min_pixels`` rock pixels within this is a far sighting, kept apart in
     ``far_rocks`` (merged within ``far_merge`` m): a sample glimpsed past ``rock_range``, its
-    bearing good, its range to a few metres (a pixel is ~0.5 deg, a tenth of a degree of
-    depression at 12 m), something to drive closer to, not a rock to collect. ``seen_near`` / ``seen_close``
+    bearing good, its range to a few metres (a pixel is ~0.5 deg, half the camera's 1 deg of
+    depression to a point 12 m away), something to drive closer to, not a rock to collect. ``seen_near`` / ``seen_close``
     count the pixels from within ``near_range`` / ``close_range`` m (what is known closely
     enough to stop exploring it / to have looked for samples there). ``glimpse_pixels``: a cell
     not navigable with this many navigable votes or more (sand glimpsed, e.g. a passage seen
