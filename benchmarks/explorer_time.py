@@ -147,12 +147,12 @@ def turn_cause(pilot: Any) -> str:
     return by
 
 
-def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]) -> dict:
-    """One explorer mission on ``world`` (``"default"``, ``"udacity"`` or ``"generate:N"``)
-    with ``settings`` applied; its report plus ``modes`` and ``motions`` (s per bucket) and
-    ``turns`` (s turning in place by cause) and ``turn_starts`` (turns begun by cause) and
-    ``all_in_at`` (s when the last sample was in the bed, None if never)."""
-    from mission.inprocess import build_mission, run_inprocess
+def explorer_mission(world: str, seed: int, settings: dict[str, Any], **options: Any) -> tuple[Any, Any]:
+    """The reset simulator and the explorer of one in-process mission on ``world``
+    (``"default"``, ``"udacity"`` or ``"generate:N"``) with ``settings`` applied
+    (``apply_settings``); ``options`` go to ``mission.inprocess.build_mission`` (e.g.
+    ``n_samples``)."""
+    from mission.inprocess import build_mission
 
     where: dict[str, Any] = {}
     if world == "udacity":
@@ -160,8 +160,19 @@ def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]
                  "spawn_points": UDACITY / "spawn_points.json"}
     elif world.startswith("generate:"):
         where = {"generate": int(world.split(":", 1)[1])}
-    sim, pilot = build_mission("explorer", seed, **where)
+    sim, pilot = build_mission("explorer", seed, **where, **options)
     apply_settings(pilot, settings)
+    return sim, pilot
+
+
+def one_mission(world: str, seed: int, duration: float, settings: dict[str, Any]) -> dict:
+    """One explorer mission on ``world`` (``"default"``, ``"udacity"`` or ``"generate:N"``)
+    with ``settings`` applied; its report plus ``modes`` and ``motions`` (s per bucket) and
+    ``turns`` (s turning in place by cause) and ``turn_starts`` (turns begun by cause) and
+    ``all_in_at`` (s when the last sample was in the bed, None if never)."""
+    from mission.inprocess import run_inprocess
+
+    sim, pilot = explorer_mission(world, seed, settings)
     frame = 1.0 / sim.fps
     modes: collections.Counter = collections.Counter()
     motions: collections.Counter = collections.Counter()
