@@ -19,7 +19,9 @@ up) and floods behind each one, through
   ``behind``);
 * ``obstacle-free``: only the unknown cells with no more obstacle votes than navigable ones
   (``EvidenceGrid.obs <= nav``: a wall's face seen from afar puts obstacle votes on the ground
-  behind its foot, an unseen floor round a bend gets none or sand).
+  behind its foot, an unseen floor round a bend gets none or sand);
+* ``unshadowed-free``: the same, not counting the obstacle votes cast in the shadow of a nearer
+  obstacle (``EvidenceGrid.obs_shadowed``: a face's pixels projected past its foot).
 
 Each cluster at each sampled instant is one "cluster-plan". It counts as *floor* when at least
 ``REAL_FLOOR`` of the cells its plain flood reaches are navigable in the ground truth, and as
@@ -53,7 +55,7 @@ from explorer.planning import EIGHT, frontier_cells, frontier_clusters  # noqa: 
 
 REAL_FLOOR = 10  # ground-truth floor cells behind a cluster that make it a "floor" one ...
 WALL_FLOOR = 3  # ... and fewer than this a "wall" one
-ESTIMATES = ("plain", "obstacle-free")
+ESTIMATES = ("plain", "obstacle-free", "unshadowed-free")
 
 
 def flood(cells: np.ndarray, through: np.ndarray, steps: int) -> np.ndarray:
@@ -71,7 +73,9 @@ def flood(cells: np.ndarray, through: np.ndarray, steps: int) -> np.ndarray:
 def behind_masks(pilot: Any, unknown: np.ndarray) -> dict[str, np.ndarray]:
     """The cells each estimate may flood through (``ESTIMATES``), bool ``[y, x]``."""
     grid = pilot.grid
-    return {"plain": unknown, "obstacle-free": unknown & (grid.obs <= grid.nav)}
+    unshadowed = grid.obs - grid.obs_shadowed  # obstacle votes not cast past a nearer obstacle's face
+    return {"plain": unknown, "obstacle-free": unknown & (grid.obs <= grid.nav),
+            "unshadowed-free": unknown & (unshadowed <= grid.nav)}
 
 
 def cluster_plans(pilot: Any, truth: np.ndarray, t: float) -> list[dict]:
@@ -185,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{wall} wall (< {WALL_FLOOR}); at >= {area} m^2:")
     for name, figures in summarise(rows, area).items():
         shown = ", ".join(f"{k} {'-' if v is None else f'{v:.2f}'}" for k, v in figures.items())
-        print(f"  {name:14s} {shown}")
+        print(f"  {name:15s} {shown}")
     if args.out:
         args.out.write_text(json.dumps(runs, indent=1))
     return 0

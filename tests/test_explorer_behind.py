@@ -18,7 +18,8 @@ def test_the_obstacle_free_flood_stops_at_a_wall_face_seen_from_afar() -> None:
     nav = np.zeros(unknown.shape)
     obs = np.zeros(unknown.shape)
     obs[:, 3] = 40.0
-    pilot = types.SimpleNamespace(grid=types.SimpleNamespace(nav=nav, obs=obs))
+    shadowed = np.zeros(unknown.shape)
+    pilot = types.SimpleNamespace(grid=types.SimpleNamespace(nav=nav, obs=obs, obs_shadowed=shadowed))
     masks = explorer_behind.behind_masks(pilot, unknown)
     cells = np.array([[5, 0]])
     plain = explorer_behind.flood(cells, masks["plain"], 10)
@@ -26,6 +27,10 @@ def test_the_obstacle_free_flood_stops_at_a_wall_face_seen_from_afar() -> None:
     assert np.count_nonzero(plain) == unknown_behind(cells, unknown, 10.0)
     assert plain[:, 4:].any() and not free_of_obstacles[:, 3:].any()
     assert free_of_obstacles[:, 1:3].all()  # the columns before the face: 2 of 11 cells each
+    # cast past a nearer obstacle's face, those votes are no evidence for unshadowed-free
+    assert not explorer_behind.flood(cells, masks["unshadowed-free"], 10)[:, 4:].any()
+    shadowed[:, 3] = 40.0
+    assert explorer_behind.flood(cells, explorer_behind.behind_masks(pilot, unknown)["unshadowed-free"], 10)[:, 4:].any()
     # with sand among the votes past the face the way is open again
     nav[:, 3] = 40.0
     assert explorer_behind.flood(cells, explorer_behind.behind_masks(pilot, unknown)["obstacle-free"], 10)[:, 4:].any()
@@ -39,7 +44,7 @@ def test_a_short_tail_gives_cluster_plans_whose_plain_flood_is_the_explorers_beh
     assert len(times) >= 3 and all(b - a >= 3.0 - 0.05 for a, b in zip(times, times[1:]))
     for r in rows:
         assert r["plain"] == r["behind"]
-        assert r["obstacle-free"] <= r["plain"]
+        assert r["obstacle-free"] <= r["unshadowed-free"] <= r["plain"]
         assert 0 <= r["plain floor"] <= r["plain"] and 0 <= r["obstacle-free floor"] <= r["obstacle-free"]
     figures = explorer_behind.summarise(rows, run["stale_area"])
     assert set(figures) == set(explorer_behind.ESTIMATES)
