@@ -49,8 +49,8 @@ from scipy import ndimage
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from benchmarks.explorer_time import (UDACITY, check_settings, explorer_mission,  # noqa: E402
-                                      parse_seeds, parse_setting, quiet_worker)
+from benchmarks.explorer_time import (UDACITY, explorer_mission, parse_seeds,  # noqa: E402
+                                      parse_setting, quiet_worker, worlds_and_settings)
 from explorer.planning import EIGHT, frontier_cells, frontier_clusters  # noqa: E402
 
 REAL_FLOOR = 10  # ground-truth floor cells behind a cluster that make it a "floor" one ...
@@ -166,14 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("-v", "--verbose", action="store_true", help="log the missions' progress")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
-    worlds = list(args.worlds) + [f"generate:{n}" for n in args.generate] or ["default"]
-    if "udacity" in worlds and not (UDACITY / "calibration_images" / "map_bw.png").exists():
-        p.error(f"--worlds udacity needs Udacity's data in {UDACITY}")
-    settings = dict(args.settings)
-    try:
-        check_settings(settings)
-    except ValueError as exc:
-        p.error(str(exc))
+    worlds, settings = worlds_and_settings(p, args)
     jobs = [(w, s, args.duration, args.every, settings) for w in worlds for s in parse_seeds([args.seeds])]
     with ProcessPoolExecutor(max(1, args.jobs), initializer=quiet_worker,
                              initargs=(args.verbose,)) as pool:

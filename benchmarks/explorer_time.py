@@ -219,6 +219,21 @@ def quiet_worker(verbose: bool) -> None:
         logging.disable(logging.WARNING)
 
 
+def worlds_and_settings(parser: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[str], dict[str, Any]]:
+    """The worlds (``--worlds`` and ``--generate``, the default world when neither) and the
+    checked ``--set`` options of a benchmark's command line; ``parser.error`` on Udacity's map
+    without its data or on an unknown option."""
+    worlds = list(args.worlds) + [f"generate:{n}" for n in args.generate] or ["default"]
+    if "udacity" in worlds and not (UDACITY / "calibration_images" / "map_bw.png").exists():
+        parser.error(f"--worlds udacity needs Udacity's data in {UDACITY}")
+    settings = dict(args.settings)
+    try:
+        check_settings(settings)
+    except ValueError as exc:
+        parser.error(str(exc))
+    return worlds, settings
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -240,16 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("-v", "--verbose", action="store_true", help="log the missions' progress")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
-    worlds = list(args.worlds) + [f"generate:{n}" for n in args.generate]
-    if not worlds:
-        worlds = ["default"]
-    if "udacity" in worlds and not (UDACITY / "calibration_images" / "map_bw.png").exists():
-        p.error(f"--worlds udacity needs Udacity's data in {UDACITY}")
-    settings = dict(args.settings)
-    try:
-        check_settings(settings)
-    except ValueError as exc:
-        p.error(str(exc))
+    worlds, settings = worlds_and_settings(p, args)
     jobs = [(w, s, args.duration, settings) for w in worlds for s in parse_seeds([args.seeds])]
     with ProcessPoolExecutor(max(1, args.jobs), initializer=quiet_worker,
                              initargs=(args.verbose,)) as pool:
