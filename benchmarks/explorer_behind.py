@@ -12,8 +12,8 @@ behind it pays for the trip. That area is a bounded flood through unknown cells
 the interior of a wall nobody looked at from close (README: "Only frontiers that pay, from the
 first round"). This script measures each estimate of "behind" against the ground truth: every
 ``--every`` simulated seconds of that tail it takes the frontier clusters the explorer would
-choose among (as its last plan saw the map: ``_known``, the planner's costs, the cells given
-up) and floods behind each one, through
+choose among (``ExplorerAutopilot.frontiers`` on its last plan's map: ``_known``, the
+planner's costs, the cells given up) and floods behind each one, through
 
 * ``plain``: every unknown cell (the explorer's own estimate: it must equal the cluster's
   ``behind``);
@@ -49,9 +49,9 @@ from scipy import ndimage
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from benchmarks.explorer_time import (UDACITY, explorer_mission, parse_seeds,  # noqa: E402
-                                      parse_setting, quiet_worker, worlds_and_settings)
-from explorer.planning import EIGHT, frontier_cells, frontier_clusters  # noqa: E402
+from benchmarks.explorer_time import (add_mission_arguments, explorer_mission,  # noqa: E402
+                                      parse_seeds, quiet_worker, worlds_and_settings)
+from explorer.planning import EIGHT  # noqa: E402
 
 REAL_FLOOR = 10  # ground-truth floor cells behind a cluster that make it a "floor" one ...
 WALL_FLOOR = 3  # ... and fewer than this a "wall" one
@@ -85,10 +85,8 @@ def cluster_plans(pilot: Any, truth: np.ndarray, t: float) -> list[dict]:
     if known is None or grid is None or costs is None:
         return []
     unknown = ~known
-    cells = frontier_cells(grid.free, known, grid.window) & ~pilot.exhausted
-    fronts = frontier_clusters(cells, costs, min_size=pilot.min_frontier, unknown=unknown,
-                               behind_radius=pilot.behind_radius, min_behind=pilot.stale_area,
-                               window=grid.window)
+    rover = pilot.rover
+    _, fronts = pilot.frontiers(grid, costs, known, (float(rover.pos[0]), float(rover.pos[1]), float(rover.yaw)))
     steps = max(int(math.ceil(pilot.behind_radius)), 1)
     masks = behind_masks(pilot, unknown)
     rows = []
@@ -150,20 +148,10 @@ def summarise(rows: list[dict], area: float) -> dict[str, dict[str, float | None
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--worlds", nargs="+", default=[], choices=("default", "udacity"),
-                   help=f"named worlds: the project's default world, Udacity's map (read from {UDACITY})")
-    p.add_argument("--generate", nargs="+", type=int, default=[], metavar="N",
-                   help="generated worlds World.generate(N)")
-    p.add_argument("--seeds", default="0", help="mission seeds: '0-9', '0,2,5' (default: 0)")
-    p.add_argument("--duration", type=float, default=900.0,
-                   help="simulated seconds per mission at most (default: 900)")
+    add_mission_arguments(p)
     p.add_argument("--every", type=float, default=2.0,
                    help="simulated seconds between two looks at the frontiers (default: 2)")
-    p.add_argument("--set", dest="settings", action="append", type=parse_setting, default=[],
-                   metavar="NAME=VALUE", help="an explorer option, as in explorer_time.py; repeatable")
-    p.add_argument("--jobs", type=int, default=1, help="missions at once (default: 1)")
     p.add_argument("--out", type=Path, help="write every run's cluster-plans here (JSON)")
-    p.add_argument("-v", "--verbose", action="store_true", help="log the missions' progress")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
     worlds, settings = worlds_and_settings(p, args)

@@ -219,6 +219,27 @@ def quiet_worker(verbose: bool) -> None:
         logging.disable(logging.WARNING)
 
 
+def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of the explorer benchmarks' missions (read back by ``worlds_and_settings``):
+    ``--worlds``, ``--generate``, ``--seeds``, ``--duration``, ``--set``, ``--jobs``,
+    ``--verbose``."""
+    parser.add_argument("--worlds", nargs="+", default=[], choices=("default", "udacity"),
+                        help="named worlds: the project's default world, Udacity's map (read from "
+                             f"{UDACITY})")
+    parser.add_argument("--generate", nargs="+", type=int, default=[], metavar="N",
+                        help="generated worlds World.generate(N)")
+    parser.add_argument("--seeds", default="0", help="mission seeds: '0-9', '0,2,5' (default: 0)")
+    parser.add_argument("--duration", type=float, default=900.0,
+                        help="simulated seconds per mission at most (default: 900)")
+    parser.add_argument("--set", dest="settings", action="append", type=parse_setting, default=[],
+                        metavar="NAME=VALUE",
+                        help="an explorer option (e.g. turn_weight=30) or follower.NAME for the path "
+                             "follower's (e.g. follower.decel=2.0) or grid.NAME for the evidence grid's "
+                             "(e.g. grid.shadow_margin=1.0); repeatable")
+    parser.add_argument("--jobs", type=int, default=1, help="missions at once (default: 1)")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log the missions' progress")
+
+
 def worlds_and_settings(parser: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[str], dict[str, Any]]:
     """The worlds (``--worlds`` and ``--generate``, the default world when neither) and the
     checked ``--set`` options of a benchmark's command line; ``parser.error`` on Udacity's map
@@ -237,22 +258,8 @@ def worlds_and_settings(parser: argparse.ArgumentParser, args: argparse.Namespac
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--worlds", nargs="+", default=[], choices=("default", "udacity"),
-                   help="named worlds: the project's default world, Udacity's map (read from "
-                        f"{UDACITY})")
-    p.add_argument("--generate", nargs="+", type=int, default=[], metavar="N",
-                   help="generated worlds World.generate(N)")
-    p.add_argument("--seeds", default="0", help="mission seeds: '0-9', '0,2,5' (default: 0)")
-    p.add_argument("--duration", type=float, default=900.0,
-                   help="simulated seconds per mission at most (default: 900)")
-    p.add_argument("--set", dest="settings", action="append", type=parse_setting, default=[],
-                   metavar="NAME=VALUE",
-                   help="an explorer option (e.g. turn_weight=30) or follower.NAME for the path "
-                        "follower's (e.g. follower.decel=2.0) or grid.NAME for the evidence grid's "
-                        "(e.g. grid.shadow_margin=1.0); repeatable")
-    p.add_argument("--jobs", type=int, default=1, help="missions at once (default: 1)")
+    add_mission_arguments(p)
     p.add_argument("--out", type=Path, help="write every run's report and splits here (JSON)")
-    p.add_argument("-v", "--verbose", action="store_true", help="log the missions' progress")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
     worlds, settings = worlds_and_settings(p, args)

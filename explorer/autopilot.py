@@ -902,11 +902,7 @@ class ExplorerAutopilot(RoverAutopilot):
 
         closer = self.close_looks_at is not None  # the second round, every sample in
         known = self._known = self.grid.known(glimpse=closer or self.rover.sample_count > 0)
-        cells = frontier_cells(grid.free, known, grid.window) & ~self.exhausted
-        fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
-                                   min_size=self.min_frontier, unknown=~known,
-                                   behind_radius=self.behind_radius, min_behind=self.stale_area,
-                                   window=grid.window)
+        cells, fronts = self.frontiers(grid, costs, known, pose)
         shadow = None  # the frontiers of shadowed sand that pay (_shadow_paying), once asked for
         stale = self._exploring_stale(tick, fronts)
         if stale:
@@ -1061,6 +1057,18 @@ class ExplorerAutopilot(RoverAutopilot):
         self._set_path(goal, tick)
         if pocket:
             self._pocket_look = (goal, point)
+
+    def frontiers(self, grid, costs: np.ndarray, known: np.ndarray, pose) -> tuple[np.ndarray, list]:
+        """(frontier cells not given up, bool ``[y, x]``; their clusters best first, each with
+        its ``behind``) on cost grid ``grid`` with the planner's ``costs`` from ``pose`` and the
+        map's ``known`` cells: what a plan chooses among (``benchmarks/explorer_behind.py``
+        looks at the same)."""
+        cells = frontier_cells(grid.free, known, grid.window) & ~self.exhausted
+        fronts = frontier_clusters(cells, costs, pose=pose, turn_weight=self.turn_weight,
+                                   min_size=self.min_frontier, unknown=~known,
+                                   behind_radius=self.behind_radius, min_behind=self.stale_area,
+                                   window=grid.window)
+        return cells, fronts
 
     def _look_closer(self, tick: int, pose) -> bool:
         """Start the second round of exploring, every sample in (see the class), and plan it;

@@ -1,5 +1,6 @@
 """``benchmarks/explorer_behind.py`` (run on purpose, not here): its floods are the explorer's
-"behind" and its obstacle-free variant, and a short tail's cluster-plans add up."""
+"behind" and its obstacle-free and unshadowed-free variants, and a short tail's cluster-plans
+add up."""
 from __future__ import annotations
 
 import types
